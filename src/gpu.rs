@@ -1,0 +1,77 @@
+//! Compute devices: the pure-Rust CPU backend (flex) and wgpu (WebGPU in the browser, any native
+//! adapter elsewhere). The device is chosen once at the edge (CLI, wasm entry) and cloned.
+
+use burn::tensor::{Device, Tensor, TensorData};
+
+/// A wgpu device with a description of the adapter it runs on.
+pub struct WgpuDevice {
+    pub device: Device,
+    /// The adapter's name, backend and driver as wgpu reports them.
+    pub adapter: String,
+}
+
+/// The CPU backend (what `--backend ndarray` and `--backend flex` name).
+pub fn cpu() -> Device {
+    Device::flex()
+}
+
+fn describe(info: &wgpu::AdapterInfo) -> String {
+    format!(
+        "{} ({:?}, {:?}, driver {:?} {:?})",
+        info.name, info.backend, info.device_type, info.driver, info.driver_info
+    )
+}
+
+/// Initialises wgpu once; an error says why no adapter could be had.
+pub async fn wgpu_async() -> Result<WgpuDevice, String> {
+    let (device, setup) = Device::wgpu_options()
+        .init_with_setup_async()
+        .await
+        .map_err(|e| e.to_string())?;
+    Ok(WgpuDevice {
+        device,
+        adapter: describe(&setup.adapter.get_info()),
+    })
+}
+
+/// Native, blocking form of [`wgpu_async`].
+#[cfg(not(target_arch = "wasm32"))]
+pub fn wgpu_native() -> Result<WgpuDevice, String> {
+    let (device, setup) = Device::wgpu_options()
+        .init_with_setup()
+        .map_err(|e| e.to_string())?;
+    Ok(WgpuDevice {
+        device,
+        adapter: describe(&setup.adapter.get_info()),
+    })
+}
+
+/// A small known computation (GeM pooling and a matrix product) whose exact values
+/// [`selftest_expected`] gives; used to check a device end to end.
+pub async fn selftest(device: &Device) -> Result<Vec<f32>, String> {
+    let x: Vec<f32> = (0..24).map(|i| i as f32 / 4.0).collect();
+    let t = Tensor::<3>::from_data(TensorData::new(x, [2, 3, 4]), device);
+    let pooled = crate::retrieve::gem(t.clone(), crate::retrieve::GEM_P);
+    let gram = pooled.clone().matmul(pooled.transpose());
+    let data = Tensor::cat(vec![gram.reshape([4]), t.sum().reshape([1])], 0)
+        .into_data_async()
+        .await
+        .map_err(|e| format!("reading back the self-test tensor: {e}"))?;
+    data.to_vec::<f32>().map_err(|e| format!("{e:?}"))
+}
+
+/// The self-test's values computed in f64 on the host: the 2×2 Gram matrix of the GeM
+/// descriptors, then the sum of all inputs.
+pub fn selftest_expected() -> Vec<f32> {
+    let gem_row = |b: usize, c: usize| {
+        let m: f64 = (0..4)
+            .map(|n| (((b * 12 + c * 4 + n) as f64 / 4.0).max(1e-6)).powi(3))
+            .sum::<f64>()
+            / 4.0;
+        m.cbrt()
+    };
+    let d: Vec<Vec<f64>> = (0..2).map(|b| (0..3).map(|c| gem_row(b, c)).collect()).collect();
+    let dot = |i: usize, j: usize| (0..3).map(|c| d[i][c] * d[j][c]).sum::<f64>() as f32;
+    let total: f64 = (0..24).map(|i| i as f64 / 4.0).sum();
+    vec![dot(0, 0), dot(0, 1), dot(1, 0), dot(1, 1), total as f32]
+}

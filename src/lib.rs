@@ -1,0 +1,19 @@
+//! uavloc: UAV cross-view geo-localization, natively and in the browser.
+//!
+//! Pipeline stages (one module each, one type handed to the next):
+//! clip → reconstruction → BEV → [`retrieve`] → alignment → absolute pose.
+//! Around them: [`geo`] (conventions and conversions), [`scene`] and [`result`] (the JSON
+//! formats of docs/SCENE_FORMAT.md), [`metrics`], and [`gpu`] (compute devices).
+
+pub mod format;
+pub mod geo;
+pub mod gpu;
+pub mod metrics;
+pub mod result;
+pub mod retrieve;
+pub mod scene;
+
+#[cfg(not(target_arch = "wasm32"))]
+pub mod cli;
+#[cfg(target_arch = "wasm32")]
+pub mod web;

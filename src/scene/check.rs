@@ -1,0 +1,94 @@
+//! Structural checks of a scene: everything that needs no file access.
+
+use super::{Gallery, SCENE_FORMAT, Scene, xyz};
+use crate::format::{FormatErrors, Problems};
+use std::collections::HashSet;
+
+pub(super) fn structure(s: &Scene, file: &str) -> Result<(), FormatErrors> {
+    let mut p = Problems::new(file);
+    p.check(s.format == SCENE_FORMAT, "format", || {
+        format!("{:?} is not {SCENE_FORMAT:?}", s.format)
+    });
+    p.check(!s.name.trim().is_empty(), "name", || "is empty".into());
+    if s.video.is_none() || !s.frames.is_empty() {
+        p.check(s.frames.len() >= 2, "frames", || {
+            format!("has {} frame(s); at least 2 are needed", s.frames.len())
+        });
+    }
+    for (i, f) in s.frames.iter().enumerate() {
+        check_path(&mut p, &f.image, &format!("frames[{i}].image"));
+        if let Some(t) = f.t {
+            p.number(t, 0.0..=f64::MAX, format!("frames[{i}].t"));
+        }
+    }
+    if let Some(v) = &s.video {
+        check_path(&mut p, v, "video");
+    }
+    if let Some(h) = s.camera.as_ref().and_then(|c| c.hfov_deg) {
+        p.check(h.is_finite() && h > 0.0 && h < 180.0, "camera.hfov_deg", || {
+            format!("{h} is not in (0, 180)")
+        });
+    }
+    let ids: Vec<String> = match &s.gallery {
+        Gallery::Tiles { tiles } => {
+            p.check(!tiles.is_empty(), "gallery.tiles", || "is empty".into());
+            let mut seen = HashSet::new();
+            for (i, t) in tiles.iter().enumerate() {
+                let f = |k: &str| format!("gallery.tiles[{i}].{k}");
+                p.check(!t.id.is_empty(), f("id"), || "is empty".into());
+                p.check(seen.insert(t.id.as_str()), f("id"), || {
+                    format!("{:?} is used by an earlier tile", t.id)
+                });
+                check_path(&mut p, &t.image, &f("image"));
+                p.number(t.center.lat, -90.0..=90.0, f("center.lat"));
+                p.number(t.center.lon, -180.0..=180.0, f("center.lon"));
+                let m = t.meters_per_pixel;
+                p.check(m.is_finite() && m > 0.0, f("meters_per_pixel"), || {
+                    format!("{m} is not a positive number")
+                });
+            }
+            tiles.iter().map(|t| t.id.clone()).collect()
+        }
+        Gallery::Xyz(src) => match xyz::candidates(src) {
+            Ok(c) => c.into_iter().map(|c| c.id).collect(),
+            Err(e) => {
+                p.add(format!("gallery.{}", e.field), e.problem);
+                Vec::new()
+            }
+        },
+    };
+    if let Some(gt) = &s.ground_truth {
+        let ok = ids.is_empty() || ids.contains(&gt.tile_id);
+        p.check(ok, "ground_truth.tile_id", || {
+            format!("{:?} is not a gallery tile", gt.tile_id)
+        });
+        if !s.frames.is_empty() {
+            p.check(gt.frames.len() == s.frames.len(), "ground_truth.frames", || {
+                format!("has {} entries for {} frames", gt.frames.len(), s.frames.len())
+            });
+        }
+        for (i, f) in gt.frames.iter().enumerate() {
+            let k = |n: &str| format!("ground_truth.frames[{i}].{n}");
+            p.number(f.lat, -90.0..=90.0, k("lat"));
+            p.number(f.lon, -180.0..=180.0, k("lon"));
+            p.number(f.alt_m, -1e4..=1e5, k("alt_m"));
+            p.check(f.heading_deg.is_finite() && (0.0..360.0).contains(&f.heading_deg),
+                k("heading_deg"), || format!("{} is not in [0, 360)", f.heading_deg));
+            p.number(f.pitch_deg, -90.0..=90.0, k("pitch_deg"));
+            p.number(f.roll_deg, -180.0..=180.0, k("roll_deg"));
+        }
+    }
+    p.finish()
+}
+
+/// Scene paths are relative, inside the scene folder.
+fn check_path(p: &mut Problems, path: &str, field: &str) {
+    let bad = path.is_empty()
+        || path.starts_with('/')
+        || path.starts_with('\\')
+        || path.contains(':')
+        || path.split(['/', '\\']).any(|c| c == "..");
+    p.check(!bad, field, || {
+        format!("{path:?} is not a relative path inside the scene folder")
+    });
+}

@@ -1,0 +1,166 @@
+//! The scene format (`uavloc-scene/1`, docs/SCENE_FORMAT.md): one localization problem.
+//!
+//! [`Scene::from_json`] parses and checks the structure (no file access, so the browser can use
+//! it); [`load`] (native) also resolves the paths against the scene folder and decodes the images.
+
+mod check;
+#[cfg(not(target_arch = "wasm32"))]
+mod files;
+pub mod xyz;
+
+use crate::format::{FormatErrors, parse_json};
+use crate::geo::{BBox, LatLon};
+use serde::{Deserialize, Serialize};
+
+#[cfg(not(target_arch = "wasm32"))]
+pub use files::{LoadedScene, load};
+
+/// The `format` value of a scene file.
+pub const SCENE_FORMAT: &str = "uavloc-scene/1";
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scene {
+    pub format: String,
+    pub name: String,
+    #[serde(default)]
+    pub frames: Vec<Frame>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub video: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub camera: Option<Camera>,
+    pub gallery: Gallery,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ground_truth: Option<GroundTruth>,
+}
+
+/// One UAV image, in flight order.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Frame {
+    pub image: String,
+    /// Seconds since the first frame.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub t: Option<f64>,
+}
+
+/// An optional camera prior.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Camera {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub hfov_deg: Option<f64>,
+}
+
+/// A georeferenced, north-up satellite image.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Tile {
+    pub id: String,
+    pub image: String,
+    pub center: LatLon,
+    pub meters_per_pixel: f64,
+}
+
+/// A slippy-map source cut into square candidates.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct XyzSource {
+    pub url: String,
+    pub zoom: u32,
+    pub bbox: BBox,
+    pub crop_px: u32,
+    pub stride_px: u32,
+}
+
+/// The satellite gallery to search.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "lowercase", deny_unknown_fields)]
+pub enum Gallery {
+    Tiles { tiles: Vec<Tile> },
+    Xyz(XyzSource),
+}
+
+/// The truth, for evaluation.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GroundTruth {
+    pub tile_id: String,
+    pub frames: Vec<TruePose>,
+}
+
+/// A frame's true camera centre and orientation.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TruePose {
+    pub lat: f64,
+    pub lon: f64,
+    pub alt_m: f64,
+    pub heading_deg: f64,
+    pub pitch_deg: f64,
+    pub roll_deg: f64,
+}
+
+impl TruePose {
+    pub fn position(&self) -> LatLon {
+        LatLon::new(self.lat, self.lon)
+    }
+}
+
+impl Scene {
+    /// Parses a scene and checks everything that needs no file access. `file` names the source
+    /// in error messages.
+    pub fn from_json(text: &str, file: &str) -> Result<Scene, FormatErrors> {
+        let scene: Scene = parse_json(text, file)?;
+        check::structure(&scene, file)?;
+        Ok(scene)
+    }
+
+    pub fn to_json(&self) -> String {
+        serde_json::to_string_pretty(self).expect("a scene always serialises")
+    }
+
+    /// Every gallery candidate with its footprint. A `tiles` gallery needs each image's size
+    /// (`tile_size`); an `xyz` gallery's candidates are cut as the spec says.
+    pub fn footprints(
+        &self,
+        tile_size: impl Fn(usize, &Tile) -> Result<(u32, u32), String>,
+    ) -> Result<Vec<Footprint>, FormatErrors> {
+        let mut p = crate::format::Problems::new("scene.json");
+        let out = match &self.gallery {
+            Gallery::Tiles { tiles } => tiles
+                .iter()
+                .enumerate()
+                .filter_map(|(i, t)| match tile_size(i, t) {
+                    Ok((w, h)) => Some(Footprint {
+                        id: t.id.clone(),
+                        center: t.center,
+                        meters_per_pixel: t.meters_per_pixel,
+                        width_px: w,
+                        height_px: h,
+                    }),
+                    Err(e) => {
+                        p.add(format!("gallery.tiles[{i}].image"), e);
+                        None
+                    }
+                })
+                .collect(),
+            Gallery::Xyz(src) => xyz::candidates(src).unwrap_or_else(|e| {
+                p.add("gallery", e.to_string());
+                Vec::new()
+            }),
+        };
+        p.finish().map(|_| out)
+    }
+}
+
+/// A candidate's id and ground footprint: `width_px`·mpp by `height_px`·mpp metres, axis-aligned
+/// (east/north), around `center`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Footprint {
+    pub id: String,
+    pub center: LatLon,
+    pub meters_per_pixel: f64,
+    pub width_px: u32,
+    pub height_px: u32,
+}
