@@ -7,8 +7,12 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 #[derive(Parser)]
-#[command(name = "uavloc", version, about = "UAV cross-view geo-localization: from a drone clip and \
-a gallery of satellite tiles to each frame's latitude, longitude and heading.")]
+#[command(
+    name = "uavloc",
+    version,
+    about = "UAV cross-view geo-localization: from a drone clip and \
+a gallery of satellite tiles to each frame's latitude, longitude and heading."
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -74,10 +78,17 @@ fn run(cli: Cli) -> Result<()> {
                 s.scene.name,
                 s.scene.frames.len(),
                 s.footprints.len(),
-                s.scene.ground_truth.as_ref().map_or("none".into(), |g| format!("tile {}", g.tile_id)),
+                s.scene
+                    .ground_truth
+                    .as_ref()
+                    .map_or("none".into(), |g| format!("tile {}", g.tile_id)),
             );
         }
-        Command::Eval { scene, result, json } => {
+        Command::Eval {
+            scene,
+            result,
+            json,
+        } => {
             let s = scene::load(&scene)?;
             let label = result.display().to_string();
             let text = std::fs::read_to_string(&result).with_context(|| label.clone())?;
@@ -92,14 +103,18 @@ fn run(cli: Cli) -> Result<()> {
         Command::Device { backend } => {
             let (device, name) = match backend {
                 Backend::Wgpu => {
-                    let w = gpu::wgpu_native().map_err(|e| anyhow::anyhow!("no wgpu adapter: {e}"))?;
+                    let w =
+                        gpu::wgpu_native().map_err(|e| anyhow::anyhow!("no wgpu adapter: {e}"))?;
                     (w.device, w.adapter)
                 }
                 Backend::Flex | Backend::Ndarray => (gpu::cpu(), "CPU (flex)".to_string()),
             };
             let got = pollster::block_on(gpu::selftest(&device)).map_err(anyhow::Error::msg)?;
             let want = gpu::selftest_expected();
-            let ok = got.iter().zip(&want).all(|(a, b)| (a - b).abs() <= 1e-4 * b.abs().max(1.0));
+            let ok = got
+                .iter()
+                .zip(&want)
+                .all(|(a, b)| (a - b).abs() <= 1e-4 * b.abs().max(1.0));
             println!("adapter: {name}\nself-test: {got:?} (expected {want:?})");
             if !ok {
                 bail!("self-test numbers differ from the expected ones");

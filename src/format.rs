@@ -64,7 +64,12 @@ impl Problems {
     }
 
     /// Adds a problem unless `v` is a finite number inside `range`.
-    pub fn number(&mut self, v: f64, range: std::ops::RangeInclusive<f64>, field: impl Into<String>) {
+    pub fn number(
+        &mut self,
+        v: f64,
+        range: std::ops::RangeInclusive<f64>,
+        field: impl Into<String>,
+    ) {
         let ok = v.is_finite() && range.contains(&v);
         self.check(ok, field, || {
             format!("{v} is not in [{}, {}]", range.start(), range.end())
@@ -85,7 +90,11 @@ pub fn parse_json<T: DeserializeOwned>(text: &str, file: &str) -> Result<T, Form
     let de = &mut serde_json::Deserializer::from_str(text);
     serde_path_to_error::deserialize(de).map_err(|e| {
         let path = e.path().to_string();
-        let field = if path == "." { "(file)".to_string() } else { path };
+        let field = if path == "." {
+            "(file)".to_string()
+        } else {
+            path
+        };
         let mut p = Problems::new(file);
         p.add(field, e.into_inner().to_string());
         p.finish().unwrap_err()

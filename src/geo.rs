@@ -138,8 +138,7 @@ fn kruger() -> Kruger {
             + 7891.0 * n6 / 37800.0,
         13.0 * n2 / 48.0 - 3.0 * n3 / 5.0 + 557.0 * n4 / 1440.0 + 281.0 * n5 / 630.0
             - 1983433.0 * n6 / 1935360.0,
-        61.0 * n3 / 240.0 - 103.0 * n4 / 140.0 + 15061.0 * n5 / 26880.0
-            + 167603.0 * n6 / 181440.0,
+        61.0 * n3 / 240.0 - 103.0 * n4 / 140.0 + 15061.0 * n5 / 26880.0 + 167603.0 * n6 / 181440.0,
         49561.0 * n4 / 161280.0 - 179.0 * n5 / 168.0 + 6601661.0 * n6 / 7257600.0,
         34729.0 * n5 / 80640.0 - 3418889.0 * n6 / 1995840.0,
         212378941.0 * n6 / 319334400.0,
@@ -191,7 +190,12 @@ pub fn to_utm_in(p: LatLon, zone: UtmZone) -> Result<Utm, GeoError> {
         xi += a * (m * xi_p).sin() * (m * eta_p).cosh();
         eta += a * (m * xi_p).cos() * (m * eta_p).sinh();
     }
-    let northing = k.k0a * xi + if zone.north { 0.0 } else { UTM_FALSE_NORTHING_SOUTH };
+    let northing = k.k0a * xi
+        + if zone.north {
+            0.0
+        } else {
+            UTM_FALSE_NORTHING_SOUTH
+        };
     Ok(Utm {
         zone,
         easting: UTM_FALSE_EASTING + k.k0a * eta,
@@ -206,7 +210,11 @@ pub fn from_utm(u: Utm) -> Result<LatLon, GeoError> {
         return Err(GeoError::BadUtm(u.easting, u.northing));
     }
     let k = kruger();
-    let n0 = if zone.north { 0.0 } else { UTM_FALSE_NORTHING_SOUTH };
+    let n0 = if zone.north {
+        0.0
+    } else {
+        UTM_FALSE_NORTHING_SOUTH
+    };
     let xi = (u.northing - n0) / k.k0a;
     let eta = (u.easting - UTM_FALSE_EASTING) / k.k0a;
     let (mut xi_p, mut eta_p) = (xi, eta);
@@ -221,8 +229,7 @@ pub fn from_utm(u: Utm) -> Result<LatLon, GeoError> {
     let mut tau = tau_p / e2m;
     for _ in 0..5 {
         let tp = conformal_tan(tau, k.e);
-        let d = (tau_p - tp) * (1.0 + e2m * tau * tau)
-            / (e2m * tau.hypot(1.0) * tp.hypot(1.0));
+        let d = (tau_p - tp) * (1.0 + e2m * tau * tau) / (e2m * tau.hypot(1.0) * tp.hypot(1.0));
         tau += d;
         if d.abs() < 1e-14 {
             break;
@@ -248,7 +255,10 @@ fn world_px(zoom: u32) -> Result<f64, GeoError> {
 pub fn to_global_px(p: LatLon, zoom: u32) -> Result<(f64, f64), GeoError> {
     let p = p.validate()?;
     let w = world_px(zoom)?;
-    let phi = p.lat.clamp(-MERCATOR_MAX_LAT, MERCATOR_MAX_LAT).to_radians();
+    let phi = p
+        .lat
+        .clamp(-MERCATOR_MAX_LAT, MERCATOR_MAX_LAT)
+        .to_radians();
     let x = (p.lon + 180.0) / 360.0 * w;
     let y = (1.0 - (phi.tan() + 1.0 / phi.cos()).ln() / PI) / 2.0 * w;
     Ok((x, y))

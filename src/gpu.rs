@@ -28,10 +28,38 @@ pub async fn wgpu_async() -> Result<WgpuDevice, String> {
         .init_with_setup_async()
         .await
         .map_err(|e| e.to_string())?;
-    Ok(WgpuDevice {
-        device,
-        adapter: describe(&setup.adapter.get_info()),
-    })
+    let mut adapter = describe(&setup.adapter.get_info());
+    #[cfg(target_arch = "wasm32")]
+    if let Some(info) = browser_adapter_info().await {
+        adapter = format!("{info}; {adapter}");
+    }
+    Ok(WgpuDevice { device, adapter })
+}
+
+/// The browser's own description of its WebGPU adapter (`GPUAdapterInfo`: vendor, architecture,
+/// device, description), which wgpu does not pass on.
+#[cfg(target_arch = "wasm32")]
+async fn browser_adapter_info() -> Option<String> {
+    use js_sys::{Function, Promise, Reflect};
+    use wasm_bindgen::{JsCast, JsValue};
+    let get = |o: &JsValue, k: &str| Reflect::get(o, &JsValue::from_str(k)).ok();
+    let gpu = get(&web_sys::window()?.navigator().into(), "gpu")?;
+    let request: Function = get(&gpu, "requestAdapter")?.dyn_into().ok()?;
+    let promise: Promise = request.call0(&gpu).ok()?.dyn_into().ok()?;
+    let adapter = wasm_bindgen_futures::JsFuture::from(promise).await.ok()?;
+    let info = get(&adapter, "info")?;
+    let field = |k| {
+        get(&info, k)
+            .and_then(|v| v.as_string())
+            .unwrap_or_default()
+    };
+    Some(format!(
+        "vendor {:?}, architecture {:?}, device {:?}, description {:?}",
+        field("vendor"),
+        field("architecture"),
+        field("device"),
+        field("description")
+    ))
 }
 
 /// Native, blocking form of [`wgpu_async`].
@@ -57,7 +85,7 @@ pub async fn selftest(device: &Device) -> Result<Vec<f32>, String> {
         .into_data_async()
         .await
         .map_err(|e| format!("reading back the self-test tensor: {e}"))?;
-    data.to_vec::<f32>().map_err(|e| format!("{e:?}"))
+    data.try_to_vec::<f32>().map_err(|e| format!("{e:?}"))
 }
 
 /// The self-test's values computed in f64 on the host: the 2×2 Gram matrix of the GeM
@@ -70,7 +98,9 @@ pub fn selftest_expected() -> Vec<f32> {
             / 4.0;
         m.cbrt()
     };
-    let d: Vec<Vec<f64>> = (0..2).map(|b| (0..3).map(|c| gem_row(b, c)).collect()).collect();
+    let d: Vec<Vec<f64>> = (0..2)
+        .map(|b| (0..3).map(|c| gem_row(b, c)).collect())
+        .collect();
     let dot = |i: usize, j: usize| (0..3).map(|c| d[i][c] * d[j][c]).sum::<f64>() as f32;
     let total: f64 = (0..24).map(|i| i as f64 / 4.0).sum();
     vec![dot(0, 0), dot(0, 1), dot(1, 0), dot(1, 1), total as f32]

@@ -19,7 +19,10 @@ pub fn recall_at(ranking: &[&str], truth: &str, k: usize) -> f64 {
 
 /// Average precision with one relevant item: 1 / its rank, 0 when absent.
 pub fn average_precision(ranking: &[&str], truth: &str) -> f64 {
-    ranking.iter().position(|id| *id == truth).map_or(0.0, |r| 1.0 / (r as f64 + 1.0))
+    ranking
+        .iter()
+        .position(|id| *id == truth)
+        .map_or(0.0, |r| 1.0 / (r as f64 + 1.0))
 }
 
 /// Intersection over union of two footprints (east/north rectangles), measured in the tangent
@@ -31,7 +34,9 @@ pub fn iou(a: &Footprint, b: &Footprint) -> f64 {
         (f64::from(f.width_px) * m, f64::from(f.height_px) * m)
     };
     let ((aw, ah), (bw, bh)) = (half(a), half(b));
-    let overlap = |c0: f64, h0: f64, c1: f64, h1: f64| ((c0 + h0).min(c1 + h1) - (c0 - h0).max(c1 - h1)).max(0.0);
+    let overlap = |c0: f64, h0: f64, c1: f64, h1: f64| {
+        ((c0 + h0).min(c1 + h1) - (c0 - h0).max(c1 - h1)).max(0.0)
+    };
     let inter = overlap(0.0, aw, be, bw) * overlap(0.0, ah, bn, bh);
     let union = 4.0 * aw * ah + 4.0 * bw * bh - inter;
     if union > 0.0 { inter / union } else { 0.0 }
@@ -39,13 +44,18 @@ pub fn iou(a: &Footprint, b: &Footprint) -> f64 {
 
 /// 1 if any of the first `k` candidates has IoU ≥ `tau` with the true footprint.
 pub fn recall_iou_at(ranked: &[&Footprint], truth: &Footprint, k: usize, tau: f64) -> f64 {
-    f64::from(u8::from(ranked.iter().take(k).any(|f| iou(truth, f) >= tau)))
+    f64::from(u8::from(
+        ranked.iter().take(k).any(|f| iou(truth, f) >= tau),
+    ))
 }
 
 /// Planar distance (m) between two positions in the UTM zone of `truth`.
 pub fn gpe_m(estimate: LatLon, truth: LatLon) -> Result<f64, geo::GeoError> {
     let zone = geo::UtmZone::of(truth)?;
-    let (a, b) = (geo::to_utm_in(estimate, zone)?, geo::to_utm_in(truth, zone)?);
+    let (a, b) = (
+        geo::to_utm_in(estimate, zone)?,
+        geo::to_utm_in(truth, zone)?,
+    );
     Ok((a.easting - b.easting).hypot(a.northing - b.northing))
 }
 
@@ -71,23 +81,40 @@ pub struct SceneScore {
 }
 
 /// Scores a result against its scene's ground truth; `footprints` are the gallery's candidates.
-pub fn score(scene: &Scene, footprints: &[Footprint], result: &LocResult, file: &str) -> Result<SceneScore, FormatErrors> {
+pub fn score(
+    scene: &Scene,
+    footprints: &[Footprint],
+    result: &LocResult,
+    file: &str,
+) -> Result<SceneScore, FormatErrors> {
     let mut p = Problems::new(file);
     let Some(gt) = &scene.ground_truth else {
-        p.add("ground_truth", format!("scene {:?} has none: nothing to score against", scene.name));
+        p.add(
+            "ground_truth",
+            format!("scene {:?} has none: nothing to score against", scene.name),
+        );
         return Err(p.finish().unwrap_err());
     };
     let find = |id: &str| footprints.iter().find(|f| f.id == id);
-    let ranking: Vec<&str> = result.retrieval.iter().map(|r| r.tile_id.as_str()).collect();
+    let ranking: Vec<&str> = result
+        .retrieval
+        .iter()
+        .map(|r| r.tile_id.as_str())
+        .collect();
     let mut ranked = Vec::new();
     for (i, id) in ranking.iter().enumerate() {
         match find(id) {
             Some(f) => ranked.push(f),
-            None => p.add(format!("retrieval[{i}].tile_id"), format!("{id:?} is not a gallery tile")),
+            None => p.add(
+                format!("retrieval[{i}].tile_id"),
+                format!("{id:?} is not a gallery tile"),
+            ),
         }
     }
     let truth = find(&gt.tile_id);
-    p.check(truth.is_some(), "ground_truth.tile_id", || format!("{:?} is not a gallery tile", gt.tile_id));
+    p.check(truth.is_some(), "ground_truth.tile_id", || {
+        format!("{:?} is not a gallery tile", gt.tile_id)
+    });
     let mut gpe = Vec::new();
     let mut he = Vec::new();
     for (i, (f, t)) in result.frames.iter().zip(&gt.frames).enumerate() {
@@ -97,7 +124,11 @@ pub fn score(scene: &Scene, footprints: &[Footprint], result: &LocResult, file: 
             Some(Ok(d)) => gpe.push(Some(d)),
             None => gpe.push(None),
         }
-        he.push(f.position().and(f.heading_deg).map(|h| geo::heading_diff_deg(h, t.heading_deg)));
+        he.push(
+            f.position()
+                .and(f.heading_deg)
+                .map(|h| geo::heading_diff_deg(h, t.heading_deg)),
+        );
     }
     p.finish()?;
     let truth = truth.expect("checked above");
@@ -117,7 +148,11 @@ fn median(v: &mut [f64]) -> f64 {
     }
     v.sort_by(f64::total_cmp);
     let n = v.len();
-    if n % 2 == 1 { v[n / 2] } else { (v[n / 2 - 1] + v[n / 2]) / 2.0 }
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        (v[n / 2 - 1] + v[n / 2]) / 2.0
+    }
 }
 
 fn mean(v: &[f64]) -> f64 {
@@ -126,7 +161,11 @@ fn mean(v: &[f64]) -> f64 {
 
 /// Writes a float key the way the spec does ("0.1", "1.0", "25").
 fn key(x: f64, decimals: bool) -> String {
-    if decimals { format!("{x:.1}") } else { format!("{x}") }
+    if decimals {
+        format!("{x:.1}")
+    } else {
+        format!("{x}")
+    }
 }
 
 /// JSON number, or null for NaN (no localized frame).
@@ -140,16 +179,27 @@ pub fn aggregate(scores: &[SceneScore]) -> Value {
     let n = scores.len().max(1) as f64;
     let avg = |f: &dyn Fn(&SceneScore) -> f64| scores.iter().map(f).sum::<f64>() / n;
     let riou = |k: usize| {
-        let m: Map<String, Value> = TAUS.iter().enumerate()
+        let m: Map<String, Value> = TAUS
+            .iter()
+            .enumerate()
             .map(|(i, &t)| (key(t, true), json!(avg(&|s| s.recall_iou[k][i]))))
             .collect();
         Value::Object(m)
     };
-    let all_gpe: Vec<Option<f64>> = scores.iter().flat_map(|s| s.gpe_m.iter().copied()).collect();
+    let all_gpe: Vec<Option<f64>> = scores
+        .iter()
+        .flat_map(|s| s.gpe_m.iter().copied())
+        .collect();
     let mut gpe: Vec<f64> = all_gpe.iter().flatten().copied().collect();
-    let mut he: Vec<f64> = scores.iter().flat_map(|s| s.he_deg.iter().flatten().copied()).collect();
+    let mut he: Vec<f64> = scores
+        .iter()
+        .flat_map(|s| s.he_deg.iter().flatten().copied())
+        .collect();
     let rmse = (gpe.iter().map(|e| e * e).sum::<f64>() / gpe.len() as f64).sqrt();
-    let msr: Map<String, Value> = MSR_X.iter().map(|&x| (key(x, false), json!(msr(&all_gpe, x)))).collect();
+    let msr: Map<String, Value> = MSR_X
+        .iter()
+        .map(|&x| (key(x, false), json!(msr(&all_gpe, x))))
+        .collect();
     json!({
         "format": "uavloc-metrics/1",
         "scenes": scores.len(),
@@ -171,9 +221,16 @@ pub fn aggregate(scores: &[SceneScore]) -> Value {
 pub fn table(m: &Value) -> String {
     let mut out = String::from("metric              value\n");
     let mut row = |name: String, v: &Value| {
-        let s = v.as_f64().map_or_else(|| v.to_string(), |x| {
-            if x.fract() == 0.0 && x.abs() > 1.0 { format!("{x}") } else { format!("{x:.4}") }
-        });
+        let s = v.as_f64().map_or_else(
+            || v.to_string(),
+            |x| {
+                if x.fract() == 0.0 && x.abs() > 1.0 {
+                    format!("{x}")
+                } else {
+                    format!("{x:.4}")
+                }
+            },
+        );
         out.push_str(&format!("{name:<20}{s}\n"));
     };
     let Some(obj) = m.as_object() else { return out };
@@ -204,7 +261,13 @@ mod tests {
         // Positions near the equator built from metres (1e-5 degrees ≈ 1.1 m) are not exact, so
         // these cases use the same centre or far-apart centres where IoU is 1 or 0 exactly.
         let c = LatLon::new(n / 111_000.0, e / 111_000.0);
-        Footprint { id: id.into(), center: c, meters_per_pixel: 0.5, width_px: size, height_px: size }
+        Footprint {
+            id: id.into(),
+            center: c,
+            meters_per_pixel: 0.5,
+            width_px: size,
+            height_px: size,
+        }
     }
 
     #[test]
@@ -250,7 +313,10 @@ mod tests {
             he_deg: gpe.iter().map(|g| g.map(|_| 2.0)).collect(),
             gpe_m: gpe,
         };
-        let m = aggregate(&[s(1.0, vec![Some(1.0), Some(3.0)]), s(0.0, vec![Some(8.0), None])]);
+        let m = aggregate(&[
+            s(1.0, vec![Some(1.0), Some(3.0)]),
+            s(0.0, vec![Some(8.0), None]),
+        ]);
         assert_eq!(m["r@1"], 0.5);
         assert_eq!(m["frames"], 4);
         assert_eq!(m["frames_localized"], 3);

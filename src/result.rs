@@ -60,7 +60,11 @@ impl LocResult {
             format!("{:?} is not {RESULT_FORMAT:?}", r.format)
         });
         p.check(r.frames.len() == scene.frames.len(), "frames", || {
-            format!("has {} entries; the scene has {} frames", r.frames.len(), scene.frames.len())
+            format!(
+                "has {} entries; the scene has {} frames",
+                r.frames.len(),
+                scene.frames.len()
+            )
         });
         for (i, x) in r.retrieval.iter().enumerate() {
             p.check(x.score.is_finite(), format!("retrieval[{i}].score"), || {
@@ -80,7 +84,10 @@ impl LocResult {
                     p.number(lon, -180.0..=180.0, k("lon"));
                 }
                 (None, None) => {}
-                _ => p.add(k("lat"), "lat and lon must both be numbers or both null".to_string()),
+                _ => p.add(
+                    k("lat"),
+                    "lat and lon must both be numbers or both null".to_string(),
+                ),
             }
             if let Some(h) = f.heading_deg {
                 p.number(h, -360.0..=720.0, k("heading_deg"));

@@ -19,11 +19,19 @@ pub fn version() -> String {
 /// `{adapter, values, expected, ok}`.
 #[wasm_bindgen(js_name = webgpuSelfTest)]
 pub async fn webgpu_self_test() -> Result<JsValue, JsValue> {
-    let w = gpu::wgpu_async().await.map_err(|e| JsValue::from_str(&format!("WebGPU: {e}")))?;
-    let values = gpu::selftest(&w.device).await.map_err(|e| JsValue::from_str(&e))?;
+    let w = gpu::wgpu_async()
+        .await
+        .map_err(|e| JsValue::from_str(&format!("WebGPU: {e}")))?;
+    let values = gpu::selftest(&w.device)
+        .await
+        .map_err(|e| JsValue::from_str(&e))?;
     let expected = gpu::selftest_expected();
-    let ok = values.iter().zip(&expected).all(|(a, b)| (a - b).abs() <= 1e-4 * b.abs().max(1.0));
-    let out = serde_json::json!({"adapter": w.adapter, "values": values, "expected": expected, "ok": ok});
+    let ok = values
+        .iter()
+        .zip(&expected)
+        .all(|(a, b)| (a - b).abs() <= 1e-4 * b.abs().max(1.0));
+    let out =
+        serde_json::json!({"adapter": w.adapter, "values": values, "expected": expected, "ok": ok});
     serde_wasm_bindgen::to_value(&out).map_err(|e| JsValue::from_str(&e.to_string()))
 }
 
@@ -37,19 +45,32 @@ pub fn parse_scene(text: &str) -> Result<JsValue, JsValue> {
 /// Scores a result.json text against a scene.json text. `tile_sizes` maps each `tiles` gallery
 /// id to `[width, height]` in pixels (an `xyz` gallery needs none). Returns uavloc-metrics/1.
 #[wasm_bindgen]
-pub fn evaluate(scene_json: &str, result_json: &str, tile_sizes: JsValue) -> Result<JsValue, JsValue> {
+pub fn evaluate(
+    scene_json: &str,
+    result_json: &str,
+    tile_sizes: JsValue,
+) -> Result<JsValue, JsValue> {
     let err = |e: String| JsValue::from_str(&e);
     let scene = Scene::from_json(scene_json, "scene.json").map_err(|e| err(e.to_string()))?;
-    let sizes: std::collections::HashMap<String, (u32, u32)> = if tile_sizes.is_undefined() || tile_sizes.is_null() {
+    let sizes: std::collections::HashMap<String, (u32, u32)> = if tile_sizes.is_undefined()
+        || tile_sizes.is_null()
+    {
         Default::default()
     } else {
         serde_wasm_bindgen::from_value(tile_sizes).map_err(|e| err(format!("tile_sizes: {e}")))?
     };
     let fps = scene
-        .footprints(|_, t| sizes.get(&t.id).copied().ok_or_else(|| format!("no size given for tile {:?}", t.id)))
+        .footprints(|_, t| {
+            sizes
+                .get(&t.id)
+                .copied()
+                .ok_or_else(|| format!("no size given for tile {:?}", t.id))
+        })
         .map_err(|e| err(e.to_string()))?;
-    let r = LocResult::from_json(result_json, "result.json", &scene).map_err(|e| err(e.to_string()))?;
+    let r =
+        LocResult::from_json(result_json, "result.json", &scene).map_err(|e| err(e.to_string()))?;
     let s = metrics::score(&scene, &fps, &r, "result.json").map_err(|e| err(e.to_string()))?;
     let m = metrics::aggregate(&[s]);
-    m.serialize(&serde_wasm_bindgen::Serializer::json_compatible()).map_err(|e| err(e.to_string()))
+    m.serialize(&serde_wasm_bindgen::Serializer::json_compatible())
+        .map_err(|e| err(e.to_string()))
 }

@@ -7,7 +7,10 @@ fn assert_selftest(got: &[f32]) {
     let want = gpu::selftest_expected();
     assert_eq!(got.len(), want.len());
     for (a, b) in got.iter().zip(&want) {
-        assert!((a - b).abs() <= 1e-4 * b.abs().max(1.0), "{got:?} vs {want:?}");
+        assert!(
+            (a - b).abs() <= 1e-4 * b.abs().max(1.0),
+            "{got:?} vs {want:?}"
+        );
     }
 }
 
@@ -23,6 +26,8 @@ fn wgpu_backend_computes_gem_and_matmul_when_an_adapter_exists() {
             println!("wgpu adapter: {}", w.adapter);
             assert_selftest(&pollster::block_on(gpu::selftest(&w.device)).unwrap());
         }
-        Err(e) => println!("SKIPPED: no native wgpu adapter ({e}); install Mesa (libegl1, libgl1-mesa-dri) for llvmpipe"),
+        Err(e) => println!(
+            "SKIPPED: no native wgpu adapter ({e}); install Mesa (libegl1, libgl1-mesa-dri) for llvmpipe"
+        ),
     }
 }

@@ -15,7 +15,10 @@ use std::process::Command;
 const SCENE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/handmade");
 
 fn uavloc(args: &[&str]) -> (bool, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_uavloc")).args(args).output().unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_uavloc"))
+        .args(args)
+        .output()
+        .unwrap();
     let s = |b: &[u8]| String::from_utf8_lossy(b).into_owned();
     (out.status.success(), s(&out.stdout), s(&out.stderr))
 }
@@ -38,7 +41,13 @@ fn eval_scores_the_hand_made_result() {
     for (k, v) in [("r@1", 0.0), ("r@5", 1.0), ("r@10", 1.0), ("ap", 0.5)] {
         close(&m[k], v);
     }
-    for (tau, v) in [("0.1", 1.0), ("0.2", 1.0), ("0.5", 0.0), ("0.8", 0.0), ("1.0", 0.0)] {
+    for (tau, v) in [
+        ("0.1", 1.0),
+        ("0.2", 1.0),
+        ("0.5", 0.0),
+        ("0.8", 0.0),
+        ("1.0", 0.0),
+    ] {
         close(&m["r_iou@1"][tau], v);
         close(&m["r_iou@5"][tau], 1.0);
     }
@@ -47,7 +56,15 @@ fn eval_scores_the_hand_made_result() {
     close(&m["gpe_m"]["rmse"], (416.25f64 / 3.0).sqrt());
     close(&m["he_deg"]["median"], 10.0);
     close(&m["he_deg"]["mean"], 9.0);
-    for (x, v) in [("1", 0.25), ("3", 0.25), ("5", 0.5), ("10", 0.5), ("25", 0.75), ("50", 0.75), ("100", 0.75)] {
+    for (x, v) in [
+        ("1", 0.25),
+        ("3", 0.25),
+        ("5", 0.5),
+        ("10", 0.5),
+        ("25", 0.75),
+        ("50", 0.75),
+        ("100", 0.75),
+    ] {
         close(&m["msr"][x], v);
     }
 }
@@ -56,7 +73,10 @@ fn eval_scores_the_hand_made_result() {
 fn eval_prints_a_table() {
     let (ok, out, err) = uavloc(&["eval", SCENE, &format!("{SCENE}/result.json")]);
     assert!(ok, "{err}");
-    assert!(out.contains("R@1") && out.contains("AP") && out.contains("MSR@10m"), "{out}");
+    assert!(
+        out.contains("R@1") && out.contains("AP") && out.contains("MSR@10m"),
+        "{out}"
+    );
     assert!(out.contains("R_IoU@1(τ=0.2)"), "{out}");
 }
 
@@ -64,7 +84,10 @@ fn eval_prints_a_table() {
 fn check_summarises_the_scene() {
     let (ok, out, err) = uavloc(&["check", SCENE]);
     assert!(ok, "{err}");
-    assert!(out.contains("4 frames") && out.contains("3 gallery candidates"), "{out}");
+    assert!(
+        out.contains("4 frames") && out.contains("3 gallery candidates"),
+        "{out}"
+    );
 }
 
 #[test]
@@ -77,7 +100,10 @@ fn eval_rejects_a_result_with_the_wrong_frame_count() {
     std::fs::write(&bad, r.to_string()).unwrap();
     let (ok, _, err) = uavloc(&["eval", SCENE, bad.to_str().unwrap()]);
     assert!(!ok);
-    assert!(err.contains("short.json: frames: has 3 entries; the scene has 4 frames"), "{err}");
+    assert!(
+        err.contains("short.json: frames: has 3 entries; the scene has 4 frames"),
+        "{err}"
+    );
     assert_eq!(err.lines().count(), 1, "{err}");
 }
 

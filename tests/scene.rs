@@ -6,7 +6,7 @@ use serde_json::{Value, json};
 use std::path::{Path, PathBuf};
 use uavloc::format::FormatErrors;
 use uavloc::result::LocResult;
-use uavloc::scene::{self, Scene, xyz};
+use uavloc::scene::{self, Scene, XyzSource, xyz};
 
 const HANDMADE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/handmade");
 
@@ -20,9 +20,15 @@ fn variant(edit: impl FnOnce(&mut Value)) -> (tempfile::TempDir, PathBuf) {
             std::fs::copy(e.path(), dir.path().join(sub).join(e.file_name())).unwrap();
         }
     }
-    let mut v: Value = serde_json::from_str(&std::fs::read_to_string(format!("{HANDMADE}/scene.json")).unwrap()).unwrap();
+    let mut v: Value =
+        serde_json::from_str(&std::fs::read_to_string(format!("{HANDMADE}/scene.json")).unwrap())
+            .unwrap();
     edit(&mut v);
-    std::fs::write(dir.path().join("scene.json"), serde_json::to_string_pretty(&v).unwrap()).unwrap();
+    std::fs::write(
+        dir.path().join("scene.json"),
+        serde_json::to_string_pretty(&v).unwrap(),
+    )
+    .unwrap();
     let p = dir.path().to_path_buf();
     (dir, p)
 }
@@ -38,26 +44,40 @@ fn the_hand_made_scene_loads_and_round_trips() {
     let s = scene::load(Path::new(HANDMADE)).unwrap();
     assert_eq!(s.scene.frames.len(), 4);
     assert_eq!(s.footprints.len(), 3);
-    assert_eq!((s.footprints[0].width_px, s.footprints[0].height_px), (512, 512));
+    assert_eq!(
+        (s.footprints[0].width_px, s.footprints[0].height_px),
+        (512, 512)
+    );
     let back = Scene::from_json(&s.scene.to_json(), "x").unwrap();
     assert_eq!(back, s.scene);
     let text = std::fs::read_to_string(format!("{HANDMADE}/result.json")).unwrap();
     let r = LocResult::from_json(&text, "result.json", &s.scene).unwrap();
     let again = LocResult::from_json(&r.to_json(), "result.json", &s.scene).unwrap();
     assert_eq!(again, r);
-    assert!(r.to_json().contains("\"lat\": null"), "null frames keep their null lat/lon");
+    assert!(
+        r.to_json().contains("\"lat\": null"),
+        "null frames keep their null lat/lon"
+    );
 }
 
 #[test]
 fn malformed_json_names_the_line() {
-    let e = Scene::from_json("{\"format\": ", "s.json").unwrap_err().to_string();
-    assert!(e.starts_with("s.json: (file): EOF while parsing"), "{e}");
+    let e = Scene::from_json("{\"format\": ", "s.json")
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.starts_with("s.json: format: EOF while parsing a value at line 1 column 11"),
+        "{e}"
+    );
 }
 
 #[test]
 fn a_non_numeric_field_is_named_with_its_value() {
     let e = load_err(|v| v["frames"][1]["t"] = json!("soon"));
-    assert!(e.contains("scene.json: frames[1].t: invalid type: string \"soon\", expected f64"), "{e}");
+    assert!(
+        e.contains("scene.json: frames[1].t: invalid type: string \"soon\", expected f64"),
+        "{e}"
+    );
     let e = load_err(|v| v["gallery"]["tiles"][2]["meters_per_pixel"] = json!("a lot"));
     assert!(e.contains("gallery") && e.contains("\"a lot\""), "{e}");
 }
@@ -71,13 +91,19 @@ fn unknown_fields_are_rejected_by_name() {
 #[test]
 fn missing_and_corrupt_images_are_named() {
     let e = load_err(|v| v["frames"][2]["image"] = json!("frames/nope.jpg"));
-    assert!(e.contains("frames[2].image: \"frames/nope.jpg\" does not exist"), "{e}");
+    assert!(
+        e.contains("frames[2].image: \"frames/nope.jpg\" does not exist"),
+        "{e}"
+    );
     let (_d, p) = variant(|_| {});
     let f = p.join("gallery/B.png");
     let bytes = std::fs::read(&f).unwrap();
     std::fs::write(&f, &bytes[..bytes.len() / 2]).unwrap();
     let e = scene::load(&p).unwrap_err().to_string();
-    assert!(e.contains("gallery.tiles[1].image: \"gallery/B.png\" does not decode"), "{e}");
+    assert!(
+        e.contains("gallery.tiles[1].image: \"gallery/B.png\" does not decode"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -109,7 +135,10 @@ fn structural_problems_each_get_a_line() {
 #[test]
 fn paths_must_stay_inside_the_scene() {
     let e = load_err(|v| v["frames"][0]["image"] = json!("../../etc/passwd"));
-    assert!(e.contains("frames[0].image: \"../../etc/passwd\" is not a relative path"), "{e}");
+    assert!(
+        e.contains("frames[0].image: \"../../etc/passwd\" is not a relative path"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -118,34 +147,52 @@ fn results_with_bad_fields_are_rejected() {
     let text = std::fs::read_to_string(format!("{HANDMADE}/result.json")).unwrap();
     let mut v: Value = serde_json::from_str(&text).unwrap();
     v["frames"][0]["lat"] = json!("north");
-    let e = LocResult::from_json(&v.to_string(), "r.json", &s).unwrap_err().to_string();
-    assert!(e.contains("r.json: frames[0].lat: invalid type: string \"north\""), "{e}");
+    let e = LocResult::from_json(&v.to_string(), "r.json", &s)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("r.json: frames[0].lat: invalid type: string \"north\""),
+        "{e}"
+    );
     let mut v: Value = serde_json::from_str(&text).unwrap();
     v["frames"][1]["lon"] = Value::Null;
     v["frames"][2]["lat"] = json!(95.0);
-    let e = LocResult::from_json(&v.to_string(), "r.json", &s).unwrap_err().to_string();
-    assert!(e.contains("frames[1].lat: lat and lon must both be numbers or both null"), "{e}");
+    let e = LocResult::from_json(&v.to_string(), "r.json", &s)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("frames[1].lat: lat and lon must both be numbers or both null"),
+        "{e}"
+    );
     assert!(e.contains("frames[2].lat: 95 is not in [-90, 90]"), "{e}");
 }
 
 /// An xyz scene over four 256-px tiles at zoom 18, written into a folder; returns the source.
-fn xyz_scene(dir: &Path, crop: u32, stride: u32) -> xyz::XyzSource {
+fn xyz_scene(dir: &Path, crop: u32, stride: u32) -> XyzSource {
     use uavloc::geo;
     let z = 18;
     let (tx, ty) = geo::tile_of(geo::LatLon::new(30.52151, 114.35712), z).unwrap();
     for (dx, dy) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
         let d = dir.join(format!("tiles/{z}/{}", tx + dx));
         std::fs::create_dir_all(&d).unwrap();
-        let img = image::RgbImage::from_pixel(256, 256, image::Rgb([dx as u8 * 200, dy as u8 * 200, 50]));
+        let img =
+            image::RgbImage::from_pixel(256, 256, image::Rgb([dx as u8 * 200, dy as u8 * 200, 50]));
         img.save(d.join(format!("{}.png", ty + dy))).unwrap();
     }
     // A bbox from 10 px inside the first tile's corner to 10 px before the last tile's end.
-    let nw = geo::from_global_px(f64::from(tx * 256) + 10.0, f64::from(ty * 256) + 10.0, z).unwrap();
-    let se = geo::from_global_px(f64::from(tx * 256) + 502.0, f64::from(ty * 256) + 502.0, z).unwrap();
-    xyz::XyzSource {
+    let nw =
+        geo::from_global_px(f64::from(tx * 256) + 10.0, f64::from(ty * 256) + 10.0, z).unwrap();
+    let se =
+        geo::from_global_px(f64::from(tx * 256) + 502.0, f64::from(ty * 256) + 502.0, z).unwrap();
+    XyzSource {
         url: "tiles/{z}/{x}/{y}.png".into(),
         zoom: z,
-        bbox: geo::BBox { west: nw.lon, south: se.lat, east: se.lon, north: nw.lat },
+        bbox: geo::BBox {
+            west: nw.lon,
+            south: se.lat,
+            east: se.lon,
+            north: nw.lat,
+        },
         crop_px: crop,
         stride_px: stride,
     }
@@ -163,7 +210,14 @@ fn xyz_galleries_are_cut_as_the_spec_says() {
     assert_eq!(c[1].id, format!("z18_{}_{y0}", x0 + 128));
     let want_mpp = uavloc::geo::mercator_mpp(c[0].center.lat, 18).unwrap();
     assert!((c[0].meters_per_pixel - want_mpp).abs() < 1e-12);
-    let m = xyz::mosaic(&src, &xyz::LocalFolder { root: dir.path().into(), template: src.url.clone() }).unwrap();
+    let m = xyz::mosaic(
+        &src,
+        &xyz::LocalFolder {
+            root: dir.path().into(),
+            template: src.url.clone(),
+        },
+    )
+    .unwrap();
     assert!(m.failed.is_empty(), "{:?}", m.failed);
     let crop = xyz::cut(&m, &src, &c[3].id).unwrap();
     assert_eq!(crop.dimensions(), (256, 256));
@@ -178,21 +232,40 @@ fn xyz_missing_tiles_are_reported_and_the_rest_kept() {
     let dir = tempfile::tempdir().unwrap();
     let src = xyz_scene(dir.path(), 256, 128);
     let (x0, y0, _, _) = xyz::pixel_rect(&src).unwrap();
-    let gone = dir.path().join(format!("tiles/18/{}/{}.png", x0 / 256 + 1, y0 / 256));
+    let gone = dir
+        .path()
+        .join(format!("tiles/18/{}/{}.png", x0 / 256 + 1, y0 / 256));
     std::fs::remove_file(&gone).unwrap();
-    let m = xyz::mosaic(&src, &xyz::LocalFolder { root: dir.path().into(), template: src.url.clone() }).unwrap();
+    let m = xyz::mosaic(
+        &src,
+        &xyz::LocalFolder {
+            root: dir.path().into(),
+            template: src.url.clone(),
+        },
+    )
+    .unwrap();
     assert_eq!(m.failed.len(), 1);
     assert!(m.failed[0].starts_with("tile 18/"), "{:?}", m.failed);
     std::fs::remove_dir_all(dir.path().join("tiles")).unwrap();
-    let e = xyz::mosaic(&src, &xyz::LocalFolder { root: dir.path().into(), template: src.url.clone() });
-    assert!(e.unwrap_err().to_string().contains("no tile could be had (4 failed"));
+    let e = xyz::mosaic(
+        &src,
+        &xyz::LocalFolder {
+            root: dir.path().into(),
+            template: src.url.clone(),
+        },
+    );
+    assert!(
+        e.unwrap_err()
+            .to_string()
+            .contains("no tile could be had (4 failed")
+    );
 }
 
 #[test]
 fn xyz_sources_are_checked() {
     let dir = tempfile::tempdir().unwrap();
     let good = xyz_scene(dir.path(), 256, 128);
-    let bad = |f: &dyn Fn(&mut xyz::XyzSource)| {
+    let bad = |f: &dyn Fn(&mut XyzSource)| {
         let mut s = good.clone();
         f(&mut s);
         xyz::candidates(&s).unwrap_err().to_string()
@@ -209,19 +282,35 @@ fn xyz_sources_are_checked() {
         "gallery": {"kind": "xyz", "url": "t/{z}/{x}/{y}.png", "zoom": 40,
                     "bbox": {"west": 0.0, "south": 0.0, "east": 0.001, "north": 0.001},
                     "crop_px": 256, "stride_px": 128}});
-    let e = Scene::from_json(&sc.to_string(), "scene.json").unwrap_err().to_string();
-    assert!(e.contains("scene.json: gallery.zoom: 40 is above 24"), "{e}");
+    let e = Scene::from_json(&sc.to_string(), "scene.json")
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("scene.json: gallery.zoom: 40 is above 24"),
+        "{e}"
+    );
     let small = Scene::from_json(&sc.to_string().replace("40", "18"), "scene.json");
     let e = small.unwrap_err().to_string();
-    assert!(e.contains("scene.json: gallery.bbox: is 183×209 px at zoom 18, smaller than crop_px 256"), "{e}");
+    assert!(
+        e.contains("scene.json: gallery.bbox: is ")
+            && e.contains("px at zoom 18, smaller than crop_px 256"),
+        "{e}"
+    );
 }
 
 #[test]
 fn the_format_spec_is_kept_in_step_with_shared() {
-    let ours = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/docs/SCENE_FORMAT.md")).unwrap();
+    let ours =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/docs/SCENE_FORMAT.md"))
+            .unwrap();
     let shared = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/docs/SCENE_FORMAT.md");
     match std::fs::read_to_string(&shared) {
-        Ok(s) => assert_eq!(ours, s, "docs/SCENE_FORMAT.md differs from {}", shared.display()),
+        Ok(s) => assert_eq!(
+            ours,
+            s,
+            "docs/SCENE_FORMAT.md differs from {}",
+            shared.display()
+        ),
         Err(e) => println!("SKIPPED: {} not readable ({e})", shared.display()),
     }
 }

@@ -8,13 +8,17 @@ wasm_bindgen_test_configure!(run_in_browser);
 
 #[wasm_bindgen_test]
 async fn burn_runs_on_webgpu_with_the_right_numbers() {
-    let w = uavloc::gpu::wgpu_async().await.expect("WebGPU adapter (run Chromium with --enable-unsafe-webgpu)");
-    console_log!("WebGPU adapter: {}", w.adapter);
+    let w = uavloc::gpu::wgpu_async()
+        .await
+        .expect("WebGPU adapter (run Chromium with --enable-unsafe-webgpu)");
     web_sys::console::log_1(&format!("WebGPU adapter: {}", w.adapter).into());
     let got = uavloc::gpu::selftest(&w.device).await.unwrap();
     let want = uavloc::gpu::selftest_expected();
     for (a, b) in got.iter().zip(&want) {
-        assert!((a - b).abs() <= 1e-4 * b.abs().max(1.0), "{got:?} vs {want:?}");
+        assert!(
+            (a - b).abs() <= 1e-4 * b.abs().max(1.0),
+            "{got:?} vs {want:?}"
+        );
     }
     // The CPU backend gives the same numbers in the browser.
     let cpu = uavloc::gpu::selftest(&uavloc::gpu::cpu()).await.unwrap();
@@ -35,18 +39,38 @@ fn evaluate_scores_the_hand_made_result_in_the_browser() {
     let m: serde_json::Value = serde_wasm_bindgen::from_value(m).unwrap();
     assert_eq!(m["r@1"], 0.0);
     assert_eq!(m["ap"], 0.5);
-    assert!((m["gpe_m"]["median"].as_f64().unwrap() - 4.0).abs() < 1e-3, "{m}");
+    assert!(
+        (m["gpe_m"]["median"].as_f64().unwrap() - 4.0).abs() < 1e-3,
+        "{m}"
+    );
     assert_eq!(m["msr"]["5"], 0.5);
 }
 
 #[wasm_bindgen_test]
 fn bad_input_throws_a_message_naming_the_field() {
-    let e = uavloc::web::parse_scene(&SCENE.replace("\"hfov_deg\": 60.0", "\"hfov_deg\": \"wide\"")).unwrap_err();
+    let e =
+        uavloc::web::parse_scene(&SCENE.replace("\"hfov_deg\": 60.0", "\"hfov_deg\": \"wide\""))
+            .unwrap_err();
     let msg = e.as_string().unwrap();
-    assert!(msg.contains("scene.json: camera.hfov_deg: invalid type: string \"wide\""), "{msg}");
+    assert!(
+        msg.contains("scene.json: camera.hfov_deg: invalid type: string \"wide\""),
+        "{msg}"
+    );
     let short = RESULT.replacen("\"frames/003.jpg\"", "\"x\"", 1);
-    let e = uavloc::web::evaluate(SCENE, &short, sizes()).unwrap_err().as_string().unwrap();
-    assert!(e.contains("result.json: frames[3].image: \"x\" is not the scene's \"frames/003.jpg\""), "{e}");
-    let e = uavloc::web::evaluate(SCENE, "{}", sizes()).unwrap_err().as_string().unwrap();
-    assert!(e.starts_with("result.json: (file): missing field `format`"), "{e}");
+    let e = uavloc::web::evaluate(SCENE, &short, sizes())
+        .unwrap_err()
+        .as_string()
+        .unwrap();
+    assert!(
+        e.contains("result.json: frames[3].image: \"x\" is not the scene's \"frames/003.jpg\""),
+        "{e}"
+    );
+    let e = uavloc::web::evaluate(SCENE, "{}", sizes())
+        .unwrap_err()
+        .as_string()
+        .unwrap();
+    assert!(
+        e.starts_with("result.json: (file): missing field `format`"),
+        "{e}"
+    );
 }

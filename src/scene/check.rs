@@ -25,9 +25,11 @@ pub(super) fn structure(s: &Scene, file: &str) -> Result<(), FormatErrors> {
         check_path(&mut p, v, "video");
     }
     if let Some(h) = s.camera.as_ref().and_then(|c| c.hfov_deg) {
-        p.check(h.is_finite() && h > 0.0 && h < 180.0, "camera.hfov_deg", || {
-            format!("{h} is not in (0, 180)")
-        });
+        p.check(
+            h.is_finite() && h > 0.0 && h < 180.0,
+            "camera.hfov_deg",
+            || format!("{h} is not in (0, 180)"),
+        );
     }
     let ids: Vec<String> = match &s.gallery {
         Gallery::Tiles { tiles } => {
@@ -63,17 +65,28 @@ pub(super) fn structure(s: &Scene, file: &str) -> Result<(), FormatErrors> {
             format!("{:?} is not a gallery tile", gt.tile_id)
         });
         if !s.frames.is_empty() {
-            p.check(gt.frames.len() == s.frames.len(), "ground_truth.frames", || {
-                format!("has {} entries for {} frames", gt.frames.len(), s.frames.len())
-            });
+            p.check(
+                gt.frames.len() == s.frames.len(),
+                "ground_truth.frames",
+                || {
+                    format!(
+                        "has {} entries for {} frames",
+                        gt.frames.len(),
+                        s.frames.len()
+                    )
+                },
+            );
         }
         for (i, f) in gt.frames.iter().enumerate() {
             let k = |n: &str| format!("ground_truth.frames[{i}].{n}");
             p.number(f.lat, -90.0..=90.0, k("lat"));
             p.number(f.lon, -180.0..=180.0, k("lon"));
             p.number(f.alt_m, -1e4..=1e5, k("alt_m"));
-            p.check(f.heading_deg.is_finite() && (0.0..360.0).contains(&f.heading_deg),
-                k("heading_deg"), || format!("{} is not in [0, 360)", f.heading_deg));
+            p.check(
+                f.heading_deg.is_finite() && (0.0..360.0).contains(&f.heading_deg),
+                k("heading_deg"),
+                || format!("{} is not in [0, 360)", f.heading_deg),
+            );
             p.number(f.pitch_deg, -90.0..=90.0, k("pitch_deg"));
             p.number(f.roll_deg, -180.0..=180.0, k("roll_deg"));
         }

@@ -30,7 +30,11 @@ fn one(file: &str, field: &str, problem: String) -> FormatErrors {
 /// Reads `scene.json` from a folder (or the file itself), checks its structure, and checks that
 /// every image exists and decodes.
 pub fn load(path: &Path) -> Result<LoadedScene, FormatErrors> {
-    let file = if path.is_dir() { path.join("scene.json") } else { path.to_path_buf() };
+    let file = if path.is_dir() {
+        path.join("scene.json")
+    } else {
+        path.to_path_buf()
+    };
     let label = file.display().to_string();
     let text = std::fs::read_to_string(&file).map_err(|e| one(&label, "(file)", e.to_string()))?;
     let scene = Scene::from_json(&text, &label)?;
@@ -42,7 +46,9 @@ pub fn load(path: &Path) -> Result<LoadedScene, FormatErrors> {
         }
     }
     if let Some(v) = &scene.video {
-        p.check(dir.join(v).is_file(), "video", || format!("{v:?} does not exist"));
+        p.check(dir.join(v).is_file(), "video", || {
+            format!("{v:?} does not exist")
+        });
     }
     if let Gallery::Xyz(src) = &scene.gallery {
         if !src.url.contains("://") {
@@ -63,7 +69,11 @@ pub fn load(path: &Path) -> Result<LoadedScene, FormatErrors> {
         }
     };
     p.finish()?;
-    Ok(LoadedScene { dir, scene, footprints })
+    Ok(LoadedScene {
+        dir,
+        scene,
+        footprints,
+    })
 }
 
 /// Decodes an image fully (a truncated file fails here) and returns its size.

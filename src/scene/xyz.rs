@@ -34,43 +34,74 @@ pub fn pixel_rect(src: &XyzSource) -> Result<(u32, u32, u32, u32), XyzError> {
         return Err(err("zoom", format!("{} is above {MAX_ZOOM}", src.zoom)));
     }
     let b = src.bbox;
-    let fin = [b.west, b.south, b.east, b.north].iter().all(|v| v.is_finite());
+    let fin = [b.west, b.south, b.east, b.north]
+        .iter()
+        .all(|v| v.is_finite());
     let lat_ok = |v: f64| v.abs() <= geo::MERCATOR_MAX_LAT;
     if !fin || b.west < -180.0 || b.east > 180.0 || !lat_ok(b.south) || !lat_ok(b.north) {
-        return Err(err("bbox", format!("{b:?} is outside the Web Mercator square")));
+        return Err(err(
+            "bbox",
+            format!("{b:?} is outside the Web Mercator square"),
+        ));
     }
     if b.west >= b.east || b.south >= b.north {
-        return Err(err("bbox", format!("{b:?} needs west < east and south < north")));
+        return Err(err(
+            "bbox",
+            format!("{b:?} needs west < east and south < north"),
+        ));
     }
     let px = |lat, lon| geo::to_global_px(LatLon::new(lat, lon), src.zoom);
     let (xw, yn) = px(b.north, b.west).map_err(|e| err("bbox", e.to_string()))?;
     let (xe, ys) = px(b.south, b.east).map_err(|e| err("bbox", e.to_string()))?;
-    Ok((xw.floor() as u32, yn.floor() as u32, xe.ceil() as u32, ys.ceil() as u32))
+    Ok((
+        xw.floor() as u32,
+        yn.floor() as u32,
+        xe.ceil() as u32,
+        ys.ceil() as u32,
+    ))
 }
 
 /// The candidates of an `xyz` source, checking the template, zoom, bbox, crop and stride.
 pub fn candidates(src: &XyzSource) -> Result<Vec<Footprint>, XyzError> {
     check_template(&src.url)?;
     if !(16..=4096).contains(&src.crop_px) {
-        return Err(err("crop_px", format!("{} is not in 16..=4096", src.crop_px)));
+        return Err(err(
+            "crop_px",
+            format!("{} is not in 16..=4096", src.crop_px),
+        ));
     }
     if src.stride_px == 0 || src.stride_px > src.crop_px {
         let s = src.stride_px;
-        return Err(err("stride_px", format!("{s} is not in 1..=crop_px ({})", src.crop_px)));
+        return Err(err(
+            "stride_px",
+            format!("{s} is not in 1..=crop_px ({})", src.crop_px),
+        ));
     }
     let (x0, y0, x1, y1) = pixel_rect(src)?;
     let (w, h) = (x1 - x0, y1 - y0);
     if w < src.crop_px || h < src.crop_px {
-        let problem = format!("is {w}×{h} px at zoom {}, smaller than crop_px {}", src.zoom, src.crop_px);
+        let problem = format!(
+            "is {w}×{h} px at zoom {}, smaller than crop_px {}",
+            src.zoom, src.crop_px
+        );
         return Err(err("bbox", problem));
     }
     if u64::from(w) * u64::from(h) > MAX_MOSAIC_PX {
-        return Err(err("bbox", format!("is {w}×{h} px at zoom {}, over {MAX_MOSAIC_PX} px", src.zoom)));
+        return Err(err(
+            "bbox",
+            format!(
+                "is {w}×{h} px at zoom {}, over {MAX_MOSAIC_PX} px",
+                src.zoom
+            ),
+        ));
     }
     let steps = |len: u32| (len - src.crop_px) / src.stride_px + 1;
     let n = steps(w) as usize * steps(h) as usize;
     if n > MAX_CANDIDATES {
-        return Err(err("stride_px", format!("cuts {n} candidates, over {MAX_CANDIDATES}")));
+        return Err(err(
+            "stride_px",
+            format!("cuts {n} candidates, over {MAX_CANDIDATES}"),
+        ));
     }
     let half = f64::from(src.crop_px) / 2.0;
     let mut out = Vec::with_capacity(n);
@@ -100,9 +131,13 @@ pub fn check_template(url: &str) -> Result<(), XyzError> {
         }
     }
     let remote = url.starts_with("http://") || url.starts_with("https://");
-    let relative = !url.contains(':') && !url.starts_with('/') && !url.split('/').any(|c| c == "..");
+    let relative =
+        !url.contains(':') && !url.starts_with('/') && !url.split('/').any(|c| c == "..");
     if !remote && !relative {
-        return Err(err("url", format!("{url:?} is neither http(s):// nor relative to the scene")));
+        return Err(err(
+            "url",
+            format!("{url:?} is neither http(s):// nor relative to the scene"),
+        ));
     }
     Ok(())
 }
@@ -135,6 +170,7 @@ impl TileFetcher for LocalFolder {
 }
 
 /// The bbox's tiles pasted together; tiles that failed are left black and listed.
+#[derive(Debug)]
 pub struct Mosaic {
     /// Global pixel of the image's top-left corner.
     pub origin: (u32, u32),
@@ -156,7 +192,9 @@ pub fn mosaic(src: &XyzSource, fetcher: &dyn TileFetcher) -> Result<Mosaic, XyzE
             let name = format!("tile {}/{tx}/{ty}", src.zoom);
             let tile = fetcher
                 .fetch(src.zoom, tx, ty)
-                .and_then(|b| image::load_from_memory(&b).map_err(|e| format!("does not decode: {e}")))
+                .and_then(|b| {
+                    image::load_from_memory(&b).map_err(|e| format!("does not decode: {e}"))
+                })
                 .map(|i| i.to_rgb8())
                 .and_then(|i| match i.dimensions() {
                     (w, h) if w == t && h == t => Ok(i),
@@ -164,7 +202,10 @@ pub fn mosaic(src: &XyzSource, fetcher: &dyn TileFetcher) -> Result<Mosaic, XyzE
                 });
             match tile {
                 Ok(i) => {
-                    let (ox, oy) = (i64::from(tx * t) - i64::from(x0), i64::from(ty * t) - i64::from(y0));
+                    let (ox, oy) = (
+                        i64::from(tx * t) - i64::from(x0),
+                        i64::from(ty * t) - i64::from(y0),
+                    );
                     imageops::replace(&mut image, &i, ox, oy);
                     arrived += 1;
                 }
@@ -174,9 +215,19 @@ pub fn mosaic(src: &XyzSource, fetcher: &dyn TileFetcher) -> Result<Mosaic, XyzE
     }
     if arrived == 0 {
         let first = failed.first().cloned().unwrap_or_default();
-        return Err(err("url", format!("no tile could be had ({} failed; first: {first})", failed.len())));
+        return Err(err(
+            "url",
+            format!(
+                "no tile could be had ({} failed; first: {first})",
+                failed.len()
+            ),
+        ));
     }
-    Ok(Mosaic { origin: (x0, y0), image, failed })
+    Ok(Mosaic {
+        origin: (x0, y0),
+        image,
+        failed,
+    })
 }
 
 /// Cuts one candidate (by its id's top-left pixel) out of a mosaic.
