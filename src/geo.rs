@@ -349,3 +349,24 @@ pub fn heading_diff_deg(a: f64, b: f64) -> f64 {
     let d = normalize_deg(a - b);
     d.min(360.0 - d)
 }
+
+/// The position whose [`east_north`] offset from `origin` is (`east`, `north`): the inverse of
+/// the tangent-plane projection, by Newton steps on it (exact to micrometres within a few km).
+pub fn from_east_north(origin: LatLon, east: f64, north: f64) -> LatLon {
+    let m_per_deg_lat = PI / 180.0 * WGS84_A;
+    let m_per_deg_lon = m_per_deg_lat * origin.lat.to_radians().cos().max(1e-6);
+    let mut p = LatLon::new(
+        origin.lat + north / m_per_deg_lat,
+        origin.lon + east / m_per_deg_lon,
+    );
+    for _ in 0..8 {
+        let (e, n) = east_north(origin, p);
+        let (de, dn) = (east - e, north - n);
+        p.lat += dn / m_per_deg_lat;
+        p.lon += de / m_per_deg_lon;
+        if de.abs().max(dn.abs()) < 1e-7 {
+            break;
+        }
+    }
+    p
+}

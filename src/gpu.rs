@@ -28,11 +28,12 @@ pub async fn wgpu_async() -> Result<WgpuDevice, String> {
         .init_with_setup_async()
         .await
         .map_err(|e| e.to_string())?;
-    let mut adapter = describe(&setup.adapter.get_info());
+    let adapter = describe(&setup.adapter.get_info());
     #[cfg(target_arch = "wasm32")]
-    if let Some(info) = browser_adapter_info().await {
-        adapter = format!("{info}; {adapter}");
-    }
+    let adapter = match browser_adapter_info().await {
+        Some(info) => format!("{info}; {adapter}"),
+        None => adapter,
+    };
     Ok(WgpuDevice { device, adapter })
 }
 

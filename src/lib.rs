@@ -2,9 +2,11 @@
 //!
 //! Pipeline stages (one module each, one type handed to the next):
 //! clip → reconstruction → BEV → [`retrieve`] → alignment → absolute pose.
-//! Around them: [`geo`] (conventions and conversions), [`scene`] and [`result`] (the JSON
+//! Around them: [`geo`] and [`camera`] (conventions and conversions), [`synth`] (scenes with
+//! exact ground truth), [`scene`] and [`result`] (the JSON
 //! formats of docs/SCENE_FORMAT.md), [`metrics`], and [`gpu`] (compute devices).
 
+pub mod camera;
 pub mod format;
 pub mod geo;
 pub mod gpu;
@@ -12,6 +14,7 @@ pub mod metrics;
 pub mod result;
 pub mod retrieve;
 pub mod scene;
+pub mod synth;
 
 #[cfg(not(target_arch = "wasm32"))]
 pub mod cli;

@@ -253,3 +253,21 @@ fn headings_are_compass_degrees() {
     assert_eq!(normalize_deg(-0.0), 0.0);
     assert!((normalize_deg(725.0) - 5.0).abs() < 1e-12);
 }
+
+#[test]
+fn east_north_inverts() {
+    // The PROJ case above, backwards.
+    let o = LatLon::new(30.52151, 114.35712);
+    let p = from_east_north(o, 372.376732, 497.773712);
+    assert!(
+        (p.lat - 30.526).abs() < 1e-9 && (p.lon - 114.361).abs() < 1e-9,
+        "{p:?}"
+    );
+    for (e, n) in [(0.0, 0.0), (-2500.0, 1200.0), (800.0, -3000.0)] {
+        let (ge, gn) = east_north(o, from_east_north(o, e, n));
+        assert!(
+            (ge - e).abs() < 1e-6 && (gn - n).abs() < 1e-6,
+            "{ge} {gn} vs {e} {n}"
+        );
+    }
+}

@@ -50,13 +50,13 @@ pub fn load(path: &Path) -> Result<LoadedScene, FormatErrors> {
             format!("{v:?} does not exist")
         });
     }
-    if let Gallery::Xyz(src) = &scene.gallery {
-        if !src.url.contains("://") {
-            let root = dir.join(src.url.split("{z}").next().unwrap_or(""));
-            p.check(root.is_dir(), "gallery.url", || {
-                format!("{:?}: folder {} does not exist", src.url, root.display())
-            });
-        }
+    if let Gallery::Xyz(src) = &scene.gallery
+        && !src.url.contains("://")
+    {
+        let root = dir.join(src.url.split("{z}").next().unwrap_or(""));
+        p.check(root.is_dir(), "gallery.url", || {
+            format!("{:?}: folder {} does not exist", src.url, root.display())
+        });
     }
     let footprints = scene.footprints(|_, t| image_size(&dir, &t.image));
     let footprints = match footprints {

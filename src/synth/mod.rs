@@ -1,0 +1,617 @@
+//! Synthetic scenes with exact ground truth: a procedural town ([`world`]), its satellite
+//! gallery (tiles and an XYZ pyramid, with distractors from other seeds), and UAV clips rendered
+//! along an orbit or a flyover ([`render`]), written in the scene format.
+
+mod light;
+mod noise;
+pub mod render;
+pub mod world;
+
+use crate::camera::{Camera, Vec3};
+use crate::geo::{self, LatLon};
+use crate::scene::{Frame, Gallery, GroundTruth, SCENE_FORMAT, Scene, Tile, TruePose, XyzSource};
+use image::RgbImage;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+use world::World;
+
+/// The kind of UAV trajectory.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+#[cfg_attr(not(target_arch = "wasm32"), derive(clap::ValueEnum))]
+pub enum Trajectory {
+    /// University-1652-style descending spiral around a target building.
+    Orbit,
+    /// A straight or curved pass over the town, looking ahead and down.
+    Flyover,
+}
+
+/// Everything that shapes a synthetic scene; the same config always gives the same files.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SynthConfig {
+    pub seed: u64,
+    pub trajectory: Trajectory,
+    pub frames: usize,
+    pub width: u32,
+    pub height: u32,
+    pub hfov_deg: f64,
+    /// Geographic position of the world's centre.
+    pub lat: f64,
+    pub lon: f64,
+    /// Side of the square world (m) and its cell size (m).
+    pub size_m: f64,
+    pub cell_m: f64,
+    /// Start and end altitude of the clip (m above ground).
+    pub alt_start_m: f64,
+    pub alt_end_m: f64,
+    /// Gallery tiles: size in pixels and metres per pixel; overlap is a quarter of a tile.
+    pub tile_px: u32,
+    pub tile_mpp: f64,
+    /// Number of other-seed worlds that add distractor tiles.
+    pub distractors: usize,
+    /// Write the XYZ pyramid and `scene-xyz.json`.
+    pub xyz: bool,
+    /// UAV image degradations: Gaussian noise (grey levels), blur (px), exposure jitter (stops).
+    pub noise: f64,
+    pub blur_px: f32,
+    pub exposure_stops: f64,
+}
+
+impl Default for SynthConfig {
+    fn default() -> Self {
+        SynthConfig {
+            seed: 1,
+            trajectory: Trajectory::Orbit,
+            frames: 16,
+            width: 640,
+            height: 480,
+            hfov_deg: 60.0,
+            lat: 30.52151,
+            lon: 114.35712,
+            size_m: 600.0,
+            cell_m: 0.25,
+            alt_start_m: 250.0,
+            alt_end_m: 120.0,
+            tile_px: 512,
+            tile_mpp: 0.25,
+            distractors: 1,
+            xyz: true,
+            noise: 0.0,
+            blur_px: 0.0,
+            exposure_stops: 0.0,
+        }
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum SynthError {
+    #[error("synth config: {field}: {problem}")]
+    Config {
+        field: &'static str,
+        problem: String,
+    },
+    #[error("{path}: {source}")]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{path}: {source}")]
+    Image {
+        path: PathBuf,
+        source: image::ImageError,
+    },
+}
+
+/// What [`generate`] made.
+pub struct Synthesized {
+    pub scene: Scene,
+    /// The exact camera of every frame, in the world frame (east/north/up metres from the centre).
+    pub cameras: Vec<Camera>,
+    pub world: World,
+    pub origin: LatLon,
+    /// Per-stage wall-clock seconds.
+    pub timings: Vec<(&'static str, f64)>,
+}
+
+impl SynthConfig {
+    fn check(&self) -> Result<(), SynthError> {
+        let bad = |field, problem: String| Err(SynthError::Config { field, problem });
+        if self.frames < 2 || self.frames > 500 {
+            return bad("frames", format!("{} is not in 2..=500", self.frames));
+        }
+        if self.width < 16 || self.height < 16 || self.width > 4096 || self.height > 4096 {
+            return bad(
+                "width/height",
+                format!("{}×{} is not within 16..=4096", self.width, self.height),
+            );
+        }
+        if !(10.0..=150.0).contains(&self.hfov_deg) {
+            return bad("hfov_deg", format!("{} is not in [10, 150]", self.hfov_deg));
+        }
+        if !(100.0..=3000.0).contains(&self.size_m) || !(0.05..=2.0).contains(&self.cell_m) {
+            return bad(
+                "size_m/cell_m",
+                format!(
+                    "{} m at {} m/cell is out of range",
+                    self.size_m, self.cell_m
+                ),
+            );
+        }
+        if self.tile_mpp <= 0.0 || f64::from(self.tile_px) * self.tile_mpp > self.size_m {
+            return bad(
+                "tile_px/tile_mpp",
+                "tiles must be positive and smaller than the world".into(),
+            );
+        }
+        if !(20.0..=1000.0).contains(&self.alt_start_m)
+            || !(20.0..=1000.0).contains(&self.alt_end_m)
+        {
+            return bad(
+                "alt_start_m/alt_end_m",
+                "altitudes must be in [20, 1000] m".into(),
+            );
+        }
+        geo::to_utm(LatLon::new(self.lat, self.lon)).map_err(|e| SynthError::Config {
+            field: "lat/lon",
+            problem: e.to_string(),
+        })?;
+        Ok(())
+    }
+}
+
+fn now() -> web_time::Instant {
+    web_time::Instant::now()
+}
+
+/// Generates the world, gallery and clip of `cfg` and writes them into `out` as a scene.
+pub fn generate(cfg: &SynthConfig, out: &Path) -> Result<Synthesized, SynthError> {
+    cfg.check()?;
+    let mut timings = Vec::new();
+    let mut t = now();
+    let mut lap = |name, t: &mut web_time::Instant| {
+        timings.push((name, t.elapsed().as_secs_f64()));
+        *t = now();
+    };
+    let origin = LatLon::new(cfg.lat, cfg.lon);
+    let world = World::generate(cfg.seed, cfg.size_m, cfg.cell_m);
+    lap("world", &mut t);
+    for sub in ["frames", "gallery"] {
+        mkdir(&out.join(sub))?;
+    }
+    let sat_sun = light::sun(
+        135.0 + 30.0 * noise::hash(cfg.seed, 1, 1),
+        55.0 + 10.0 * noise::hash(cfg.seed, 1, 2),
+    );
+    let ortho = light::satellite_ortho(&world, sat_sun, [1.04, 1.0, 0.93], 0.06, 0.7);
+    lap("satellite look", &mut t);
+    let mut tiles = write_tiles(&ortho, &world, cfg, origin, "", [0.0, 0.0], out)?;
+    for k in 0..cfg.distractors {
+        let other = World::generate(
+            cfg.seed.wrapping_add(1000 * (k as u64 + 1)),
+            (cfg.size_m / 2.0).max(f64::from(cfg.tile_px) * cfg.tile_mpp * 1.8),
+            cfg.cell_m,
+        );
+        let o = light::satellite_ortho(&other, sat_sun, [1.04, 1.0, 0.93], 0.06, 0.7);
+        let shift = [3000.0 * (k as f64 + 1.0), -1500.0];
+        tiles.extend(write_tiles(
+            &o,
+            &other,
+            cfg,
+            origin,
+            &format!("d{}_", k + 1),
+            shift,
+            out,
+        )?);
+    }
+    lap("gallery tiles", &mut t);
+
+    let cameras = trajectory(&world, cfg);
+    let pyr = render::MaxPyramid::new(&world);
+    let uav_sun = light::sun(
+        200.0 + 40.0 * noise::hash(cfg.seed, 2, 1),
+        40.0 + 15.0 * noise::hash(cfg.seed, 2, 2),
+    );
+    let shadow = light::shadow_surface(&world, uav_sun);
+    let light = render::Light {
+        sun: uav_sun,
+        shadow: &shadow,
+    };
+    let mut frames = Vec::new();
+    let mut truth = Vec::new();
+    for (k, cam) in cameras.iter().enumerate() {
+        let r = render::render(&world, &pyr, &light, cam);
+        let img = degrade(r.rgb, cfg, k);
+        let rel = format!("frames/{k:03}.jpg");
+        save_jpeg(&img, &out.join(&rel), 92)?;
+        frames.push(Frame {
+            image: rel,
+            t: Some(k as f64 * 0.5),
+        });
+        let p = geo::from_east_north(origin, cam.center[0], cam.center[1]);
+        let (heading, pitch) = cam.heading_pitch();
+        truth.push(TruePose {
+            lat: p.lat,
+            lon: p.lon,
+            alt_m: cam.center[2],
+            heading_deg: heading,
+            pitch_deg: pitch,
+            roll_deg: 0.0,
+        });
+    }
+    lap("UAV frames", &mut t);
+
+    let look = look_centroid(&cameras);
+    let nearest = |c: &[(String, f64, f64)]| {
+        c.iter()
+            .min_by(|a, b| {
+                ((a.1 - look[0]).hypot(a.2 - look[1]))
+                    .total_cmp(&(b.1 - look[0]).hypot(b.2 - look[1]))
+            })
+            .map(|t| t.0.clone())
+            .unwrap_or_default()
+    };
+    let own: Vec<(String, f64, f64)> = tiles
+        .iter()
+        .filter(|t| !t.id.starts_with('d'))
+        .map(|t| {
+            let (e, n) = geo::east_north(origin, t.center);
+            (t.id.clone(), e, n)
+        })
+        .collect();
+    let name = format!(
+        "town-{:04}-{}",
+        cfg.seed,
+        match cfg.trajectory {
+            Trajectory::Orbit => "orbit",
+            Trajectory::Flyover => "flyover",
+        }
+    );
+    let scene = Scene {
+        format: SCENE_FORMAT.into(),
+        name: name.clone(),
+        frames,
+        video: None,
+        camera: Some(crate::scene::Camera {
+            hfov_deg: Some(cfg.hfov_deg),
+        }),
+        gallery: Gallery::Tiles { tiles },
+        ground_truth: Some(GroundTruth {
+            tile_id: nearest(&own),
+            frames: truth.clone(),
+        }),
+    };
+    write(&out.join("scene.json"), scene.to_json().as_bytes())?;
+    if cfg.xyz {
+        let src = write_xyz(&ortho, &world, cfg, origin, out)?;
+        let cands = crate::scene::xyz::candidates(&src).map_err(|e| SynthError::Config {
+            field: "xyz",
+            problem: e.to_string(),
+        })?;
+        let near: Vec<(String, f64, f64)> = cands
+            .iter()
+            .map(|c| {
+                let (e, n) = geo::east_north(origin, c.center);
+                (c.id.clone(), e, n)
+            })
+            .collect();
+        let xyz_scene = Scene {
+            name: format!("{name}-xyz"),
+            gallery: Gallery::Xyz(src),
+            ground_truth: Some(GroundTruth {
+                tile_id: nearest(&near),
+                frames: truth,
+            }),
+            ..scene.clone()
+        };
+        write(&out.join("scene-xyz.json"), xyz_scene.to_json().as_bytes())?;
+        lap("XYZ pyramid", &mut t);
+    }
+    let truth_file = serde_json::json!({
+        "config": cfg,
+        "origin": origin,
+        "world": {"size_m": world.size_m(), "cell_m": world.cell_m, "frame": "east/north/up metres from origin"},
+        "cameras": cameras.iter().map(|c| serde_json::json!({
+            "K": c.k(), "center": c.center, "right": c.right, "down": c.down, "forward": c.forward,
+        })).collect::<Vec<_>>(),
+    });
+    write(
+        &out.join("synth.json"),
+        serde_json::to_string_pretty(&truth_file)
+            .unwrap_or_default()
+            .as_bytes(),
+    )?;
+    Ok(Synthesized {
+        scene,
+        cameras,
+        world,
+        origin,
+        timings,
+    })
+}
+
+fn mkdir(p: &Path) -> Result<(), SynthError> {
+    std::fs::create_dir_all(p).map_err(|source| SynthError::Io {
+        path: p.into(),
+        source,
+    })
+}
+
+fn write(p: &Path, bytes: &[u8]) -> Result<(), SynthError> {
+    std::fs::write(p, bytes).map_err(|source| SynthError::Io {
+        path: p.into(),
+        source,
+    })
+}
+
+fn save_jpeg(img: &RgbImage, path: &Path, quality: u8) -> Result<(), SynthError> {
+    let mut buf = Vec::new();
+    image::codecs::jpeg::JpegEncoder::new_with_quality(&mut buf, quality)
+        .encode_image(img)
+        .map_err(|source| SynthError::Image {
+            path: path.into(),
+            source,
+        })?;
+    write(path, &buf)
+}
+
+/// Bilinear sample of the ortho image at world point (x, y); farmland outside.
+fn ortho_at(ortho: &RgbImage, w: &World, x: f64, y: f64) -> [u8; 3] {
+    let half = w.size_m() / 2.0;
+    let (fx, fy) = ((x + half) / w.cell_m - 0.5, (half - y) / w.cell_m - 0.5);
+    let n = w.n as f64;
+    if fx < 0.0 || fy < 0.0 || fx > n - 1.0 || fy > n - 1.0 {
+        let f = noise::fbm(w.seed ^ 0xfa, x / 40.0, y / 40.0, 3);
+        return [
+            (130.0 + 30.0 * f) as u8,
+            (135.0 + 25.0 * f) as u8,
+            (80.0 + 10.0 * f) as u8,
+        ];
+    }
+    let (i, j) = (fx.floor() as u32, fy.floor() as u32);
+    let (a, b) = (fx - f64::from(i), fy - f64::from(j));
+    let (i1, j1) = ((i + 1).min(w.n as u32 - 1), (j + 1).min(w.n as u32 - 1));
+    let p = |i, j| ortho.get_pixel(i, j).0.map(f64::from);
+    let (p00, p10, p01, p11) = (p(i, j), p(i1, j), p(i, j1), p(i1, j1));
+    [0, 1, 2].map(|c| {
+        let v = p00[c] * (1.0 - a) * (1.0 - b)
+            + p10[c] * a * (1.0 - b)
+            + p01[c] * (1.0 - a) * b
+            + p11[c] * a * b;
+        v.round().clamp(0.0, 255.0) as u8
+    })
+}
+
+/// North-up tiles on a grid with a quarter-tile overlap, centred on the world; `shift` (m) moves
+/// their stated positions (distractors are placed away from the true site).
+fn write_tiles(
+    ortho: &RgbImage,
+    w: &World,
+    cfg: &SynthConfig,
+    origin: LatLon,
+    prefix: &str,
+    shift: [f64; 2],
+    out: &Path,
+) -> Result<Vec<Tile>, SynthError> {
+    let side = f64::from(cfg.tile_px) * cfg.tile_mpp;
+    let stride = side * 0.75;
+    let count = ((w.size_m() - side) / stride).floor() as usize + 1;
+    let start = -(stride * (count - 1) as f64) / 2.0;
+    let mut tiles = Vec::new();
+    for r in 0..count {
+        for c in 0..count {
+            let (cx, cy) = (start + c as f64 * stride, -start - r as f64 * stride);
+            let t = f64::from(cfg.tile_px) / 2.0;
+            let img = RgbImage::from_fn(cfg.tile_px, cfg.tile_px, |a, b| {
+                let x = cx + (f64::from(a) + 0.5 - t) * cfg.tile_mpp;
+                let y = cy - (f64::from(b) + 0.5 - t) * cfg.tile_mpp;
+                image::Rgb(ortho_at(ortho, w, x, y))
+            });
+            let id = format!("{prefix}s{}_{r:02}_{c:02}", w.seed);
+            let rel = format!("gallery/{id}.jpg");
+            save_jpeg(&img, &out.join(&rel), 80)?;
+            tiles.push(Tile {
+                id,
+                image: rel,
+                center: geo::from_east_north(origin, cx + shift[0], cy + shift[1]),
+                meters_per_pixel: cfg.tile_mpp,
+            });
+        }
+    }
+    Ok(tiles)
+}
+
+/// The same imagery as Web Mercator tiles `xyz/{z}/{x}/{y}.jpg` at the three zooms up to the
+/// one closest to the gallery's resolution; returns the source describing the finest zoom.
+fn write_xyz(
+    ortho: &RgbImage,
+    w: &World,
+    cfg: &SynthConfig,
+    origin: LatLon,
+    out: &Path,
+) -> Result<XyzSource, SynthError> {
+    let cfg_err = |e: geo::GeoError| SynthError::Config {
+        field: "lat/lon",
+        problem: e.to_string(),
+    };
+    let mut zmax = 0;
+    while zmax < 22 && geo::mercator_mpp(cfg.lat, zmax + 1).map_err(cfg_err)? >= cfg.tile_mpp * 0.75
+    {
+        zmax += 1;
+    }
+    let half = w.size_m() / 2.0;
+    let nw = geo::from_east_north(origin, -half, half);
+    let se = geo::from_east_north(origin, half, -half);
+    for z in zmax.saturating_sub(2)..=zmax {
+        let (tx0, ty0) = geo::tile_of(nw, z).map_err(cfg_err)?;
+        let (tx1, ty1) = geo::tile_of(se, z).map_err(cfg_err)?;
+        for tx in tx0..=tx1 {
+            mkdir(&out.join(format!("xyz/{z}/{tx}")))?;
+            for ty in ty0..=ty1 {
+                // World positions of the tile's corners; the map is smooth, so interpolate.
+                let corner = |a: f64, b: f64| -> Result<(f64, f64), SynthError> {
+                    let p = geo::from_global_px(
+                        f64::from(tx) * 256.0 + a,
+                        f64::from(ty) * 256.0 + b,
+                        z,
+                    )
+                    .map_err(cfg_err)?;
+                    Ok(geo::east_north(origin, p))
+                };
+                let (c00, c10, c01, c11) = (
+                    corner(0.0, 0.0)?,
+                    corner(256.0, 0.0)?,
+                    corner(0.0, 256.0)?,
+                    corner(256.0, 256.0)?,
+                );
+                let img = RgbImage::from_fn(256, 256, |a, b| {
+                    let (u, v) = ((f64::from(a) + 0.5) / 256.0, (f64::from(b) + 0.5) / 256.0);
+                    let l = |k: fn((f64, f64)) -> f64| {
+                        k(c00) * (1.0 - u) * (1.0 - v)
+                            + k(c10) * u * (1.0 - v)
+                            + k(c01) * (1.0 - u) * v
+                            + k(c11) * u * v
+                    };
+                    image::Rgb(ortho_at(ortho, w, l(|c| c.0), l(|c| c.1)))
+                });
+                save_jpeg(&img, &out.join(format!("xyz/{z}/{tx}/{ty}.jpg")), 85)?;
+            }
+        }
+    }
+    let inset = 2.0;
+    let nw = geo::from_east_north(origin, -half + inset, half - inset);
+    let se = geo::from_east_north(origin, half - inset, -half + inset);
+    Ok(XyzSource {
+        url: "xyz/{z}/{x}/{y}.jpg".into(),
+        zoom: zmax,
+        bbox: geo::BBox {
+            west: nw.lon,
+            south: se.lat,
+            east: se.lon,
+            north: nw.lat,
+        },
+        crop_px: cfg.tile_px,
+        stride_px: cfg.tile_px / 2,
+    })
+}
+
+/// The cameras of the clip.
+fn trajectory(w: &World, cfg: &SynthConfig) -> Vec<Camera> {
+    let n = cfg.frames;
+    let lerp = |a: f64, b: f64, s: f64| a + (b - a) * s;
+    let r = |k: i64| noise::hash(cfg.seed ^ 0x7a7, k, 0);
+    let cam = |c: Vec3, h: f64, p: f64| {
+        Camera::new(
+            cfg.width,
+            cfg.height,
+            cfg.hfov_deg,
+            c,
+            geo::normalize_deg(h),
+            p.clamp(30.0, 60.0),
+            0.0,
+        )
+    };
+    match cfg.trajectory {
+        Trajectory::Orbit => {
+            // Target: the tallest building near the centre.
+            let target = w
+                .building_tops
+                .iter()
+                .filter(|t| t.0.hypot(t.1) < w.size_m() * 0.2)
+                .max_by(|a, b| a.2.total_cmp(&b.2))
+                .copied()
+                .unwrap_or((0.0, 0.0, 0.0));
+            let start = r(1) * 360.0;
+            (0..n)
+                .map(|k| {
+                    let s = k as f64 / (n - 1) as f64;
+                    let ang = (start + 360.0 * k as f64 / n as f64).to_radians();
+                    let radius = lerp(200.0, 130.0, s);
+                    let alt = lerp(cfg.alt_start_m, cfg.alt_end_m, s);
+                    let c = [
+                        target.0 + radius * ang.sin(),
+                        target.1 + radius * ang.cos(),
+                        alt,
+                    ];
+                    let (dx, dy) = (target.0 - c[0], target.1 - c[1]);
+                    let pitch = (alt - target.2 / 2.0)
+                        .atan2(dx.hypot(dy))
+                        .to_degrees()
+                        .clamp(35.0, 60.0);
+                    cam(c, geo::heading_deg(dx, dy), pitch)
+                })
+                .collect()
+        }
+        Trajectory::Flyover => {
+            let heading0 = r(2) * 360.0;
+            let curvature = (r(3) - 0.5) * 2.0 / 400.0;
+            let pitch = 30.0 + 30.0 * r(4);
+            let length = 240.0;
+            let alt_mid = (cfg.alt_start_m + cfg.alt_end_m) / 2.0;
+            let ahead = alt_mid / pitch.to_radians().tan();
+            // Integrate the arc from its middle, then move it back by the look-ahead distance.
+            let ds = length / (n - 1) as f64;
+            let mut pts = vec![(0.0, 0.0, heading0)];
+            for k in 1..n {
+                let (x, y, h) = pts[k - 1];
+                let hr = h.to_radians();
+                pts.push((
+                    x + ds * hr.sin(),
+                    y + ds * hr.cos(),
+                    h + (curvature * ds).to_degrees(),
+                ));
+            }
+            let (mx, my, mh) = pts[n / 2];
+            let back = (mh.to_radians().sin() * ahead, mh.to_radians().cos() * ahead);
+            pts.iter()
+                .enumerate()
+                .map(|(k, &(x, y, h))| {
+                    let alt =
+                        lerp(cfg.alt_start_m, cfg.alt_end_m, k as f64 / (n - 1) as f64).min(220.0);
+                    cam([x - mx - back.0, y - my - back.1, alt], h, pitch)
+                })
+                .collect()
+        }
+    }
+}
+
+/// Mean ground point (z = 0) of the frames' optical axes.
+fn look_centroid(cams: &[Camera]) -> [f64; 2] {
+    let mut s = [0.0, 0.0];
+    for c in cams {
+        let t = c.center[2] / (-c.forward[2]).max(1e-3);
+        s[0] += c.center[0] + c.forward[0] * t;
+        s[1] += c.center[1] + c.forward[1] * t;
+    }
+    s.map(|v| v / cams.len() as f64)
+}
+
+/// UAV sensor effects: exposure jitter, blur and noise, deterministic per frame.
+fn degrade(img: RgbImage, cfg: &SynthConfig, k: usize) -> RgbImage {
+    let gain =
+        (2f64).powf(cfg.exposure_stops * (2.0 * noise::hash(cfg.seed ^ 0xe4, k as i64, 0) - 1.0));
+    let mut img = if cfg.blur_px > 0.0 {
+        image::imageops::blur(&img, cfg.blur_px)
+    } else {
+        img
+    };
+    if gain != 1.0 || cfg.noise > 0.0 {
+        for (x, y, p) in img.enumerate_pixels_mut() {
+            for c in 0..3 {
+                // Sum of uniforms: a cheap, deterministic near-Gaussian.
+                let g: f64 = (0..4)
+                    .map(|q| {
+                        noise::hash(
+                            cfg.seed ^ 0x9a,
+                            (k * 3 + c) as i64 * 65_536 + i64::from(x),
+                            i64::from(y) * 4 + q,
+                        )
+                    })
+                    .sum::<f64>()
+                    - 2.0;
+                let v = f64::from(p.0[c]) * gain + cfg.noise * g * 1.732;
+                p.0[c] = v.round().clamp(0.0, 255.0) as u8;
+            }
+        }
+    }
+    img
+}
