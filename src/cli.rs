@@ -86,6 +86,31 @@ enum Command {
         #[arg(long)]
         no_xyz: bool,
     },
+    /// Run a benchmark suite: `standard` generates (and caches) 24 synthetic scenes across
+    /// seeds, trajectories, altitudes and latitudes; `university1652` and `sues200` read those
+    /// datasets' layouts from --data. Writes OUT/bench.json. The localizer is not built yet: the
+    /// suite is prepared and that is reported.
+    Bench {
+        #[arg(long, value_enum, default_value_t = Suite::Standard)]
+        suite: Suite,
+        #[arg(long, value_enum, default_value_t = Engine::Classical)]
+        engine: Engine,
+        /// Where generated scenes are cached.
+        #[arg(long, default_value = "out/bench-cache")]
+        cache: PathBuf,
+        /// Where bench.json goes.
+        #[arg(long, default_value = "out/bench")]
+        out: PathBuf,
+        /// Dataset root for the real suites.
+        #[arg(long)]
+        data: Option<PathBuf>,
+        /// SUES-200 flight height (150, 200, 250 or 300).
+        #[arg(long, default_value_t = 150)]
+        height: u32,
+        /// Frames per clip for the real suites.
+        #[arg(long, default_value_t = 16)]
+        clip: usize,
+    },
     /// Run a small burn computation on a compute backend, check its numbers and print the
     /// adapter it ran on.
     Device {
@@ -93,6 +118,19 @@ enum Command {
         #[arg(long, value_enum, default_value_t = Backend::Wgpu)]
         backend: Backend,
     },
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+enum Suite {
+    Standard,
+    University1652,
+    Sues200,
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+enum Engine {
+    Classical,
+    Vggt,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -212,6 +250,62 @@ fn run(cli: Cli) -> Result<()> {
                 t.elapsed().as_secs_f64(),
                 stages.join(", "),
             );
+        }
+        Command::Bench {
+            suite,
+            engine,
+            cache,
+            out,
+            data,
+            height,
+            clip,
+        } => {
+            let started = web_time::Instant::now();
+            let scenes: Vec<serde_json::Value> = match suite {
+                Suite::Standard => {
+                    let cfgs = crate::bench::standard_suite();
+                    println!("preparing {} scenes in {}", cfgs.len(), cache.display());
+                    let mut log = |p: &crate::bench::Prepared| {
+                        let how = if p.cached { "cached" } else { "generated" };
+                        println!("  {:<28} {how} in {:.2} s", p.name, p.seconds);
+                    };
+                    crate::bench::prepare(&cache, &cfgs, &mut log)?
+                        .into_iter()
+                        .map(|p| serde_json::json!({"name": p.name, "dir": p.dir, "seconds": p.seconds, "cached": p.cached}))
+                        .collect()
+                }
+                Suite::University1652 | Suite::Sues200 => {
+                    let Some(root) = data else {
+                        bail!("--data DIR is needed for the {suite:?} suite")
+                    };
+                    let set = match suite {
+                        Suite::Sues200 => crate::datasets::sues200(&root, height, clip)?,
+                        _ => crate::datasets::university1652(&root, clip)?,
+                    };
+                    println!(
+                        "{}: {} clips, {} gallery images",
+                        set.name,
+                        set.queries.len(),
+                        set.gallery.len()
+                    );
+                    set.queries
+                        .iter()
+                        .map(|q| serde_json::json!({"id": q.id, "frames": q.frames.len()}))
+                        .collect()
+                }
+            };
+            let note =
+                "the localizer (issue 5) is not built yet: no metrics; the suite is prepared";
+            println!("engine {engine:?}: {note}");
+            std::fs::create_dir_all(&out).with_context(|| out.display().to_string())?;
+            let report = serde_json::json!({
+                "suite": format!("{suite:?}").to_lowercase(), "engine": format!("{engine:?}").to_lowercase(),
+                "scenes": scenes, "metrics": null, "note": note, "seconds": started.elapsed().as_secs_f64(),
+            });
+            let path = out.join("bench.json");
+            std::fs::write(&path, serde_json::to_string_pretty(&report)?)
+                .with_context(|| path.display().to_string())?;
+            println!("wrote {}", path.display());
         }
         Command::Device { backend } => {
             let (device, name) = match backend {

@@ -6,7 +6,11 @@
 //! exact ground truth), [`scene`] and [`result`] (the JSON
 //! formats of docs/SCENE_FORMAT.md), [`metrics`], and [`gpu`] (compute devices).
 
+#[cfg(not(target_arch = "wasm32"))]
+pub mod bench;
 pub mod camera;
+#[cfg(not(target_arch = "wasm32"))]
+pub mod datasets;
 pub mod format;
 pub mod geo;
 pub mod gpu;
@@ -14,6 +18,7 @@ pub mod metrics;
 pub mod result;
 pub mod retrieve;
 pub mod scene;
+pub mod sheet;
 pub mod synth;
 
 #[cfg(not(target_arch = "wasm32"))]

@@ -218,11 +218,15 @@ pub fn generate(cfg: &SynthConfig, out: &Path) -> Result<Synthesized, SynthError
     };
     let mut frames = Vec::new();
     let mut truth = Vec::new();
+    let mut thumbs = Vec::new();
     for (k, cam) in cameras.iter().enumerate() {
         let r = render::render(&world, &pyr, &light, cam);
         let img = degrade(r.rgb, cfg, k);
         let rel = format!("frames/{k:03}.jpg");
         save_jpeg(&img, &out.join(&rel), 92)?;
+        if k % cameras.len().div_ceil(8).max(1) == 0 && thumbs.len() < 8 {
+            thumbs.push((img.clone(), false));
+        }
         frames.push(Frame {
             image: rel,
             t: Some(k as f64 * 0.5),
@@ -281,6 +285,23 @@ pub fn generate(cfg: &SynthConfig, out: &Path) -> Result<Synthesized, SynthError
         }),
     };
     write(&out.join("scene.json"), scene.to_json().as_bytes())?;
+    // Contact sheet: frames, then the true tile (framed) and the other tiles of the site.
+    if let Gallery::Tiles { tiles } = &scene.gallery {
+        let gt = &scene
+            .ground_truth
+            .as_ref()
+            .map(|g| g.tile_id.clone())
+            .unwrap_or_default();
+        let mut site: Vec<&Tile> = tiles.iter().filter(|t| !t.id.starts_with('d')).collect();
+        site.sort_by_key(|t| t.id != *gt);
+        for t in site.into_iter().take(8) {
+            let path = out.join(&t.image);
+            let img = image::open(&path).map_err(|source| SynthError::Image { path, source })?;
+            thumbs.push((img.to_rgb8(), t.id == *gt));
+        }
+        let sheet = crate::sheet::contact_sheet(&thumbs, 200, 8);
+        save_jpeg(&sheet, &out.join("contact.jpg"), 85)?;
+    }
     if cfg.xyz {
         let src = write_xyz(&ortho, &world, cfg, origin, out)?;
         let cands = crate::scene::xyz::candidates(&src).map_err(|e| SynthError::Config {
