@@ -208,14 +208,7 @@ fn the_xyz_pyramid_serves_the_same_site() {
     let Gallery::Xyz(src) = &loaded.scene.gallery else {
         panic!("xyz gallery")
     };
-    let m = xyz::mosaic(
-        src,
-        &xyz::LocalFolder {
-            root: dir.path().into(),
-            template: src.url.clone(),
-        },
-    )
-    .unwrap();
+    let m = xyz::mosaic(src, &xyz::LocalFolder::new(dir.path(), src)).unwrap();
     assert!(m.failed.is_empty(), "{:?}", m.failed);
     let gt = loaded.scene.ground_truth.as_ref().unwrap();
     let crop = xyz::cut(&m, src, &gt.tile_id).unwrap();

@@ -162,6 +162,16 @@ pub struct LocalFolder {
     pub template: String,
 }
 
+impl LocalFolder {
+    /// The tiles of `src`'s relative template under the scene folder `root`.
+    pub fn new(root: impl Into<PathBuf>, src: &XyzSource) -> Self {
+        LocalFolder {
+            root: root.into(),
+            template: src.url.clone(),
+        }
+    }
+}
+
 impl TileFetcher for LocalFolder {
     fn fetch(&self, z: u32, x: u32, y: u32) -> Result<Vec<u8>, String> {
         let path = self.root.join(tile_url(&self.template, z, x, y));

@@ -259,10 +259,8 @@ fn grey(v: f64) -> [f64; 3] {
 }
 
 fn ground(seed: u64, x: f64, y: f64, n1: f64, n2: f64, trees: bool) -> Cell {
-    if trees {
-        if let Some(t) = tree(seed, x, y, 14.0, 0.35) {
-            return t;
-        }
+    if trees && let Some(t) = tree(seed, x, y, 14.0, 0.35) {
+        return t;
     }
     Cell {
         h: 0.0,
