@@ -8,5 +8,5 @@ step "cargo clippy (native, warnings are errors)" cargo clippy --all-targets -- 
 step "cargo test (native)" cargo test
 export WASM_BINDGEN_TEST_TIMEOUT=${WASM_BINDGEN_TEST_TIMEOUT:-600}
 step "wasm-pack test --headless --chrome --release (browser)" \
-  wasm-pack test --headless --chrome --release -- --nocapture
+  wasm-pack test --headless --chrome --release --test 'web_*' -- --nocapture
 echo "all tests passed in $((SECONDS - t_all)) s"
