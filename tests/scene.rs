@@ -73,6 +73,11 @@ fn malformed_json_names_the_line() {
 
 #[test]
 fn a_non_numeric_field_is_named_with_its_value() {
+    let e = load_err(|v| v["frames"][0]["t"] = json!(-1.0));
+    assert!(
+        e.contains("scene.json: frames[0].t: -1 is not a time ≥ 0 s"),
+        "{e}"
+    );
     let e = load_err(|v| v["frames"][1]["t"] = json!("soon"));
     assert!(
         e.contains("scene.json: frames[1].t: invalid type: string \"soon\", expected f64"),

@@ -22,7 +22,13 @@ async fn burn_runs_on_webgpu_with_the_right_numbers() {
     }
     // The CPU backend gives the same numbers in the browser.
     let cpu = uavloc::gpu::selftest(&uavloc::gpu::cpu()).await.unwrap();
-    assert_eq!(cpu.len(), got.len());
+    for (a, b) in cpu.iter().zip(&want) {
+        assert!(
+            (a - b).abs() <= 1e-4 * b.abs().max(1.0),
+            "CPU: {cpu:?} vs {want:?}"
+        );
+    }
+    assert_eq!(cpu.len(), want.len());
 }
 
 const SCENE: &str = include_str!("data/handmade/scene.json");

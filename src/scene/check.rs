@@ -18,7 +18,9 @@ pub(super) fn structure(s: &Scene, file: &str) -> Result<(), FormatErrors> {
     for (i, f) in s.frames.iter().enumerate() {
         check_path(&mut p, &f.image, &format!("frames[{i}].image"));
         if let Some(t) = f.t {
-            p.number(t, 0.0..=f64::MAX, format!("frames[{i}].t"));
+            p.check(t.is_finite() && t >= 0.0, format!("frames[{i}].t"), || {
+                format!("{t} is not a time ≥ 0 s")
+            });
         }
     }
     if let Some(v) = &s.video {
