@@ -381,12 +381,7 @@ fn ortho_at(ortho: &RgbImage, w: &World, x: f64, y: f64) -> [u8; 3] {
     let (fx, fy) = ((x + half) / w.cell_m - 0.5, (half - y) / w.cell_m - 0.5);
     let n = w.n as f64;
     if fx < 0.0 || fy < 0.0 || fx > n - 1.0 || fy > n - 1.0 {
-        let f = noise::fbm(w.seed ^ 0xfa, x / 40.0, y / 40.0, 3);
-        return [
-            (130.0 + 30.0 * f) as u8,
-            (135.0 + 25.0 * f) as u8,
-            (80.0 + 10.0 * f) as u8,
-        ];
+        return w.farmland(x, y).map(|v| v.clamp(0.0, 255.0) as u8);
     }
     let (i, j) = (fx.floor() as u32, fy.floor() as u32);
     let (a, b) = (fx - f64::from(i), fy - f64::from(j));

@@ -187,14 +187,8 @@ fn shade_ray(w: &World, pyr: &MaxPyramid, light: &Light, o: Vec3, d: Vec3) -> ([
     if d[2] < 0.0 {
         let t = -o[2] / d[2];
         let p = [o[0] + d[0] * t, o[1] + d[1] * t, 0.0];
-        let f = super::noise::fbm(w.seed ^ 0xfa, p[0] / 40.0, p[1] / 40.0, 3);
-        let stripe = ((p[0] * 0.7 + p[1] * 0.3) / 1.5).sin() * 6.0;
         let lit = 0.55 + 0.45 * light.sun[2];
-        let c = [
-            120.0 + 30.0 * f + stripe,
-            128.0 + 25.0 * f + stripe,
-            70.0 + 10.0 * f,
-        ];
+        let c = w.farmland(p[0], p[1]);
         return (c.map(|v| (v * lit).clamp(0.0, 255.0) as u8), p);
     }
     let up = d[2] / (d[0].hypot(d[1]) + 1e-9);

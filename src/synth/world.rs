@@ -151,6 +151,17 @@ impl World {
         self.n as f64 * self.cell_m
     }
 
+    /// The albedo of the farmland that continues the ground outside the world, at (x, y).
+    pub fn farmland(&self, x: f64, y: f64) -> [f64; 3] {
+        let f = fbm(self.seed ^ 0xfa, x / 40.0, y / 40.0, 3);
+        let stripe = ((x * 0.7 + y * 0.3) / 1.5).sin() * 6.0;
+        [
+            120.0 + 30.0 * f + stripe,
+            128.0 + 25.0 * f + stripe,
+            70.0 + 10.0 * f,
+        ]
+    }
+
     /// The cell holding world point (x, y), if inside.
     pub fn cell_at(&self, x: f64, y: f64) -> Option<usize> {
         let half = self.size_m() / 2.0;
