@@ -1,5 +1,6 @@
 //! The `uavloc` command line (native only).
 
+use crate::reconstruct::{ClassicalEngine, Clip, export};
 use crate::synth::{self, SynthConfig, Trajectory};
 use crate::{gpu, metrics, result::LocResult, scene};
 use anyhow::{Context, Result, bail};
@@ -86,6 +87,18 @@ enum Command {
         #[arg(long)]
         no_xyz: bool,
     },
+    /// Reconstruct a scene's clip (camera poses and a dense coloured point cloud) and write
+    /// OUT/points.ply and OUT/cameras.json; prints per-stage timings and the frames it could not
+    /// register.
+    Reconstruct {
+        /// Scene folder or scene.json.
+        scene: PathBuf,
+        #[arg(long, default_value = "out/reconstruct")]
+        out: PathBuf,
+        /// Ignore the scene's field of view and estimate the focal length.
+        #[arg(long)]
+        no_fov: bool,
+    },
     /// Run a benchmark suite: `standard` generates (and caches) 24 synthetic scenes across
     /// seeds, trajectories, altitudes and latitudes; `university1652` and `sues200` read those
     /// datasets' layouts from --data. Writes OUT/bench.json. The localizer is not built yet: the
@@ -138,6 +151,21 @@ enum Backend {
     Wgpu,
     Flex,
     Ndarray,
+}
+
+/// Decodes a loaded scene's frames into a clip.
+fn load_clip(s: &scene::LoadedScene) -> Result<Clip> {
+    let mut frames = Vec::new();
+    for f in &s.scene.frames {
+        let path = s.path(&f.image);
+        let img = image::open(&path).with_context(|| path.display().to_string())?;
+        frames.push(img.to_rgb8());
+    }
+    Ok(Clip {
+        frames,
+        names: s.scene.frames.iter().map(|f| f.image.clone()).collect(),
+        hfov_deg: s.scene.camera.as_ref().and_then(|c| c.hfov_deg),
+    })
 }
 
 /// Runs the command line; errors are printed as one line each.
@@ -250,6 +278,44 @@ fn run(cli: Cli) -> Result<()> {
                 t.elapsed().as_secs_f64(),
                 stages.join(", "),
             );
+        }
+        Command::Reconstruct { scene, out, no_fov } => {
+            let s = scene::load(&scene)?;
+            let mut clip = load_clip(&s)?;
+            if no_fov {
+                clip.hfov_deg = None;
+            }
+            let t = web_time::Instant::now();
+            let r = ClassicalEngine::default().run(&clip, &mut |stage, share| {
+                eprint!("\r{:>3.0} % {stage:<16}", 100.0 * share);
+                true
+            })?;
+            eprintln!();
+            std::fs::create_dir_all(&out).with_context(|| out.display().to_string())?;
+            let ply = out.join("points.ply");
+            std::fs::write(&ply, export::ply(&r)).with_context(|| ply.display().to_string())?;
+            let cams = out.join("cameras.json");
+            let json = serde_json::to_string_pretty(&export::cameras_json(&r, &clip.names))?;
+            std::fs::write(&cams, json).with_context(|| cams.display().to_string())?;
+            let stages: Vec<String> = r
+                .timings_ms
+                .iter()
+                .map(|(n, ms)| format!("{n} {ms:.0} ms"))
+                .collect();
+            println!(
+                "{}/{} frames registered, focal {:.1} px, {} dense and {} sparse points in {:.2} s ({})",
+                r.registered().len(),
+                r.frames.len(),
+                r.frames[0].intrinsics.f,
+                r.points.len(),
+                r.sparse.len(),
+                t.elapsed().as_secs_f64(),
+                stages.join(", ")
+            );
+            for w in &r.warnings {
+                println!("warning: {w}");
+            }
+            println!("wrote {} and {}", ply.display(), cams.display());
         }
         Command::Bench {
             suite,

@@ -1,7 +1,8 @@
 //! uavloc: UAV cross-view geo-localization, natively and in the browser.
 //!
 //! Pipeline stages (one module each, one type handed to the next):
-//! clip → reconstruction → BEV → [`retrieve`] → alignment → absolute pose.
+//! clip → [`reconstruct`] → [`localize`] (ground plane, BEV, [`retrieve`], alignment, absolute
+//! pose).
 //! Around them: [`geo`] and [`camera`] (conventions and conversions), [`synth`] (scenes with
 //! exact ground truth), [`scene`] and [`result`] (the JSON
 //! formats of docs/SCENE_FORMAT.md), [`metrics`], and [`gpu`] (compute devices).
@@ -14,7 +15,10 @@ pub mod datasets;
 pub mod format;
 pub mod geo;
 pub mod gpu;
+pub mod localize;
 pub mod metrics;
+pub mod par;
+pub mod reconstruct;
 pub mod result;
 pub mod retrieve;
 pub mod scene;

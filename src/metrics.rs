@@ -142,7 +142,8 @@ pub fn score(
     })
 }
 
-fn median(v: &mut [f64]) -> f64 {
+/// The median of `v` (mean of the middle two for even counts); NaN when empty.
+pub fn median(v: &mut [f64]) -> f64 {
     if v.is_empty() {
         return f64::NAN;
     }

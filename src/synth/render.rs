@@ -161,15 +161,7 @@ pub fn render(w: &World, pyr: &MaxPyramid, light: &Light, cam: &Camera) -> Rende
             }
             (j, colours, pts)
         };
-        #[cfg(not(target_arch = "wasm32"))]
-        {
-            use rayon::prelude::*;
-            (0..ht).into_par_iter().map(row).collect()
-        }
-        #[cfg(target_arch = "wasm32")]
-        {
-            (0..ht).map(row).collect()
-        }
+        crate::par::map(ht as usize, |j| row(j as u32))
     };
     for (j, colours, pts) in rows {
         for (i, (c, p)) in colours.into_iter().zip(pts).enumerate() {

@@ -1,0 +1,455 @@
+//! The classical engine: no weights, runs anywhere. ORB features → verified pairs (5-point
+//! essential matrix in RANSAC, homography test for degenerate pairs; neighbours in the clip plus
+//! loop-closure candidates) → tracks → incremental registration with bundle adjustment (focal
+//! length refined when the clip has no FOV prior) → plane-sweep densification.
+
+use super::dense::{DenseOptions, DenseView, DepthMap, depth_map, fuse, neighbours};
+use super::features::{Features, MatchOptions, OrbOptions, match_features, orb};
+use super::incremental::{PairGeometry, Settings, Sparse, register};
+use super::pose::{Intrinsics, Pose};
+use super::solvers::{
+    RansacOptions, essential_ransac, homography_ransac, pose_from_essential, triangulate,
+    triangulation_angle_deg,
+};
+use super::{
+    Clip, Engine, FrameReconstruction, Point, Progress, ReconstructError, Reconstruction, tracks,
+};
+use crate::metrics::median;
+use nalgebra::{Vector2, Vector3};
+
+/// Knobs of the classical engine; the defaults are what `uavloc` uses.
+#[derive(Debug, Clone)]
+pub struct ClassicalOptions {
+    pub orb: OrbOptions,
+    pub matching: MatchOptions,
+    /// Frames matched with each frame's successors in the clip.
+    pub window: usize,
+    /// Features per frame used to screen non-neighbouring pairs for loop closure.
+    pub loop_screen_features: usize,
+    /// Non-neighbouring pairs kept per frame after screening.
+    pub loop_pairs: usize,
+    /// Verified matches a pair needs.
+    pub min_inliers: usize,
+    /// Epipolar (Sampson) inlier threshold, pixels.
+    pub epipolar_px: f64,
+    /// Field of view assumed to start with when the clip has none (refined by adjustment).
+    pub default_hfov_deg: f64,
+    pub dense: DenseOptions,
+    pub seed: u64,
+}
+
+impl Default for ClassicalOptions {
+    fn default() -> Self {
+        ClassicalOptions {
+            orb: OrbOptions::default(),
+            matching: MatchOptions::default(),
+            window: 3,
+            loop_screen_features: 500,
+            loop_pairs: 2,
+            min_inliers: 30,
+            epipolar_px: 1.5,
+            default_hfov_deg: 60.0,
+            dense: DenseOptions::default(),
+            seed: 7,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Default)]
+pub struct ClassicalEngine {
+    pub options: ClassicalOptions,
+}
+
+impl Engine for ClassicalEngine {
+    fn name(&self) -> &'static str {
+        "classical"
+    }
+
+    async fn reconstruct(
+        &self,
+        clip: &Clip,
+        progress: &mut Progress<'_>,
+    ) -> Result<Reconstruction, ReconstructError> {
+        self.run(clip, progress)
+    }
+}
+
+/// The `n` features of highest response.
+fn strongest(f: &Features, n: usize) -> Features {
+    let mut order: Vec<usize> = (0..f.keypoints.len()).collect();
+    order.sort_by(|&a, &b| f.keypoints[b].response.total_cmp(&f.keypoints[a].response));
+    order.truncate(n);
+    Features {
+        keypoints: order.iter().map(|&k| f.keypoints[k]).collect(),
+        descriptors: order.iter().map(|&k| f.descriptors[k]).collect(),
+    }
+}
+
+fn now() -> web_time::Instant {
+    web_time::Instant::now()
+}
+
+impl ClassicalEngine {
+    /// The whole engine, synchronously.
+    pub fn run(
+        &self,
+        clip: &Clip,
+        progress: &mut Progress<'_>,
+    ) -> Result<Reconstruction, ReconstructError> {
+        let o = &self.options;
+        let n = clip.frames.len();
+        if n < 2 {
+            return Err(ReconstructError::TooFewFrames(n));
+        }
+        let mut timings = Vec::new();
+        let mut warnings = Vec::new();
+        let mut t0 = now();
+        let mut lap = |name, t0: &mut web_time::Instant| {
+            timings.push((name, t0.elapsed().as_secs_f64() * 1e3));
+            *t0 = now();
+        };
+        let mut step = |name: &str, share: f64| {
+            if progress(name, share) {
+                Ok(())
+            } else {
+                Err(ReconstructError::Cancelled)
+            }
+        };
+        let name = |f: usize| clip.names.get(f).cloned().unwrap_or(format!("frame {f}"));
+        let names: Vec<String> = (0..n).map(name).collect();
+        let (w, h) = clip.frames[0].dimensions();
+        let mut errors: Vec<Option<String>> = clip
+            .frames
+            .iter()
+            .enumerate()
+            .map(|(f, img)| {
+                (img.dimensions() != (w, h)).then(|| {
+                    format!(
+                        "{}: {}×{} pixels, but the clip's first frame is {w}×{h}",
+                        names[f],
+                        img.width(),
+                        img.height()
+                    )
+                })
+            })
+            .collect();
+
+        step("features", 0.0)?;
+        let feats: Vec<Features> = crate::par::map(n, |f| {
+            if errors[f].is_some() {
+                return Features::default();
+            }
+            orb(&image::imageops::grayscale(&clip.frames[f]), &o.orb)
+        });
+        for (f, ft) in feats.iter().enumerate() {
+            if errors[f].is_none() && ft.keypoints.len() < o.min_inliers {
+                errors[f] = Some(format!(
+                    "{}: {} features (textureless or blank?)",
+                    names[f],
+                    ft.keypoints.len()
+                ));
+            }
+        }
+        let uv: Vec<Vec<Vector2<f64>>> = feats
+            .iter()
+            .map(|ft| {
+                ft.keypoints
+                    .iter()
+                    .map(|k| Vector2::new(f64::from(k.x), f64::from(k.y)))
+                    .collect()
+            })
+            .collect();
+        lap("features", &mut t0);
+
+        step("matching", 0.2)?;
+        let ok: Vec<usize> = (0..n).filter(|&f| errors[f].is_none()).collect();
+        let candidates = self.candidate_pairs(&ok, &feats);
+        let raw: Vec<Vec<(usize, usize)>> = crate::par::map(candidates.len(), |i| {
+            let (a, b) = candidates[i];
+            match_features(&feats[a], &feats[b], &o.matching)
+        });
+        lap("matching", &mut t0);
+
+        step("verification", 0.35)?;
+        let intr = match clip.hfov_deg {
+            Some(hfov) => Intrinsics::from_hfov(w, h, hfov),
+            None => self.focal_search(w, h, &candidates, &raw, &uv),
+        };
+        let pairs: Vec<PairGeometry> = crate::par::map(candidates.len(), |i| {
+            self.verify(candidates[i], &raw[i], &uv, &intr)
+        })
+        .into_iter()
+        .flatten()
+        .collect();
+        let mut degree = vec![0usize; n];
+        for p in &pairs {
+            degree[p.frames.0] += 1;
+            degree[p.frames.1] += 1;
+        }
+        for &f in &ok {
+            if degree[f] == 0 {
+                errors[f] = Some(format!(
+                    "{}: no other frame shares {} verified matches with it",
+                    names[f], o.min_inliers
+                ));
+            }
+        }
+        let loops = pairs
+            .iter()
+            .filter(|p| p.frames.1 - p.frames.0 > o.window)
+            .count();
+        lap("verification", &mut t0);
+
+        step("registration", 0.45)?;
+        let counts: Vec<usize> = feats.iter().map(|f| f.keypoints.len()).collect();
+        let matches: Vec<_> = pairs
+            .iter()
+            .map(|p| (p.frames, p.inliers.clone()))
+            .collect();
+        let tracks = tracks::build(&counts, &matches);
+        let settings = Settings {
+            pnp_threshold_px: 4.0,
+            min_pnp_inliers: 12,
+            max_reprojection_px: 4.0,
+            min_angle_deg: 1.0,
+            refine_focal: clip.hfov_deg.is_none(),
+            seed: o.seed,
+        };
+        let sparse = register(tracks, &feats, &uv, &pairs, intr, &settings, &names)
+            .map_err(ReconstructError::NoInitialPair)?;
+        for (e, s) in errors.iter_mut().zip(&sparse.errors) {
+            if e.is_none() {
+                e.clone_from(s);
+            }
+        }
+        if loops > 0 {
+            warnings.push(format!("{loops} loop-closure pair(s) verified"));
+        }
+        lap("registration", &mut t0);
+
+        step("densification", 0.65)?;
+        let (points, depth) = self.densify(clip, &sparse);
+        lap("densification", &mut t0);
+        step("done", 1.0)?;
+
+        let frames = (0..n)
+            .map(|f| {
+                let (dw, dh) = clip.frames[f].dimensions();
+                let (d, scale) = depth[f].clone().unwrap_or_default();
+                FrameReconstruction {
+                    camera_to_world: sparse.poses[f].map(|p| p.inverse()),
+                    intrinsics: sparse.intr,
+                    width: dw,
+                    height: dh,
+                    error: errors[f].clone(),
+                    depth: d,
+                    depth_scale: scale,
+                }
+            })
+            .collect();
+        warnings.extend(errors.iter().flatten().cloned());
+        Ok(Reconstruction {
+            engine: "classical",
+            frames,
+            points,
+            sparse: sparse.points.iter().flatten().copied().collect(),
+            warnings,
+            timings_ms: timings,
+        })
+    }
+
+    /// Each frame with its next `window` frames, plus the farther pairs whose strongest features
+    /// already match well (loop closure).
+    fn candidate_pairs(&self, ok: &[usize], feats: &[Features]) -> Vec<(usize, usize)> {
+        let o = &self.options;
+        let mut near = Vec::new();
+        let mut far = Vec::new();
+        for (i, &a) in ok.iter().enumerate() {
+            for (j, &b) in ok.iter().enumerate().skip(i + 1) {
+                if j - i <= o.window {
+                    near.push((a, b));
+                } else {
+                    far.push((a, b));
+                }
+            }
+        }
+        let strongest: Vec<Features> = feats
+            .iter()
+            .map(|f| strongest(f, o.loop_screen_features))
+            .collect();
+        let screen = crate::par::map(far.len(), |i| {
+            let (a, b) = far[i];
+            match_features(&strongest[a], &strongest[b], &o.matching).len()
+        });
+        // Per frame, the few far pairs that match best, if they match at all.
+        let need = o.min_inliers * 2 / 3;
+        let mut ranked: Vec<(usize, (usize, usize))> = screen
+            .into_iter()
+            .zip(far)
+            .filter(|(m, _)| *m >= need)
+            .collect();
+        ranked.sort_by(|a, b| b.0.cmp(&a.0).then(a.1.cmp(&b.1)));
+        let mut per_frame = std::collections::HashMap::<usize, usize>::new();
+        for (_, (a, b)) in ranked {
+            let (na, nb) = (
+                per_frame.get(&a).copied().unwrap_or(0),
+                per_frame.get(&b).copied().unwrap_or(0),
+            );
+            if na < o.loop_pairs && nb < o.loop_pairs {
+                per_frame.insert(a, na + 1);
+                per_frame.insert(b, nb + 1);
+                near.push((a, b));
+            }
+        }
+        near
+    }
+
+    /// Epipolar verification of one pair and, with parallax, its relative pose.
+    fn verify(
+        &self,
+        frames: (usize, usize),
+        raw: &[(usize, usize)],
+        uv: &[Vec<Vector2<f64>>],
+        intr: &Intrinsics,
+    ) -> Option<PairGeometry> {
+        let o = &self.options;
+        if raw.len() < o.min_inliers {
+            return None;
+        }
+        let (a, b) = frames;
+        let x1: Vec<_> = raw.iter().map(|m| intr.normalize(&uv[a][m.0])).collect();
+        let x2: Vec<_> = raw.iter().map(|m| intr.normalize(&uv[b][m.1])).collect();
+        let opts = RansacOptions {
+            threshold: o.epipolar_px / intr.f,
+            seed: o.seed ^ ((a as u64) << 32 | b as u64),
+            ..RansacOptions::default()
+        };
+        let ess = essential_ransac(&x1, &x2, &opts)?;
+        let count = ess.inliers.iter().filter(|&&i| i).count();
+        if count < o.min_inliers {
+            return None;
+        }
+        let keep = |v: &[Vector2<f64>]| -> Vec<Vector2<f64>> {
+            v.iter()
+                .zip(&ess.inliers)
+                .filter(|x| *x.1)
+                .map(|x| *x.0)
+                .collect()
+        };
+        let (i1, i2) = (keep(&x1), keep(&x2));
+        let inliers: Vec<(usize, usize)> = raw
+            .iter()
+            .zip(&ess.inliers)
+            .filter(|x| *x.1)
+            .map(|x| *x.0)
+            .collect();
+        // A homography that explains the matches as well as E does means a plane or a pure
+        // rotation: the relative pose is then unreliable and the pair cannot start the model.
+        let hom = homography_ransac(
+            &x1,
+            &x2,
+            &RansacOptions {
+                threshold: 2.0 * opts.threshold,
+                max_iterations: 200,
+                ..opts
+            },
+        );
+        let h_count = hom.map_or(0, |h| h.inliers.iter().filter(|&&i| i).count());
+        let relative = pose_from_essential(&ess.model, &i1, &i2).map(|r| r.0);
+        let angle_deg = relative.map_or(0.0, |rel| {
+            let c = [Vector3::zeros(), rel.center()];
+            let mut angles: Vec<f64> = i1
+                .iter()
+                .zip(&i2)
+                .filter_map(|(p, q)| triangulate(&[Pose::identity(), rel], &[*p, *q]))
+                .map(|x| triangulation_angle_deg(&c, &x))
+                .collect();
+            median(&mut angles)
+        });
+        let planar = h_count as f64 > 0.9 * count as f64;
+        Some(PairGeometry {
+            frames,
+            inliers,
+            relative: relative.filter(|_| !planar),
+            angle_deg: if planar { 0.0 } else { angle_deg },
+        })
+    }
+
+    /// Without a FOV prior: the focal length under which the best-matched pairs have the most
+    /// epipolar inliers (bundle adjustment refines it afterwards).
+    fn focal_search(
+        &self,
+        w: u32,
+        h: u32,
+        candidates: &[(usize, usize)],
+        raw: &[Vec<(usize, usize)>],
+        uv: &[Vec<Vector2<f64>>],
+    ) -> Intrinsics {
+        let o = &self.options;
+        let mut best: Vec<usize> = (0..candidates.len()).collect();
+        best.sort_by_key(|&i| std::cmp::Reverse(raw[i].len()));
+        best.truncate(4);
+        let hfovs: Vec<f64> = (0..=16).map(|k| 30.0 + 5.0 * k as f64).collect();
+        let scores = crate::par::map(hfovs.len(), |k| {
+            let intr = Intrinsics::from_hfov(w, h, hfovs[k]);
+            best.iter()
+                .filter_map(|&i| self.verify(candidates[i], &raw[i], uv, &intr))
+                .map(|p| p.inliers.len())
+                .sum::<usize>()
+        });
+        let k = (0..hfovs.len()).max_by_key(|&k| scores[k]).unwrap_or(0);
+        let hfov = if scores[k] == 0 {
+            o.default_hfov_deg
+        } else {
+            hfovs[k]
+        };
+        Intrinsics::from_hfov(w, h, hfov)
+    }
+
+    /// Plane-sweep depth maps of the registered frames (depth range from their sparse points),
+    /// fused into coloured points.
+    #[allow(clippy::type_complexity)]
+    fn densify(&self, clip: &Clip, sparse: &Sparse) -> (Vec<Point>, Vec<Option<(Vec<f32>, u32)>>) {
+        let (frames, views): (Vec<usize>, Vec<DenseView>) = (0..clip.frames.len())
+            .filter_map(|f| {
+                let pose = sparse.poses[f]?;
+                let mut z: Vec<f64> = sparse.tracks.of[f]
+                    .values()
+                    .filter_map(|&t| sparse.points[t])
+                    .map(|p| pose.apply(&p).z)
+                    .filter(|z| *z > 0.0)
+                    .collect();
+                if z.len() < 10 {
+                    return None;
+                }
+                z.sort_by(f64::total_cmp);
+                let (lo, hi) = (z[z.len() / 50], z[z.len() - 1 - z.len() / 50]);
+                let view = DenseView {
+                    rgb: &clip.frames[f],
+                    pose,
+                    intr: sparse.intr,
+                    depth_range: (lo * 0.8, hi * 1.25),
+                };
+                Some((f, view))
+            })
+            .unzip();
+        let opts = &self.options.dense;
+        let nbrs = neighbours(&views, opts.neighbours);
+        let maps: Vec<DepthMap> =
+            crate::par::map(views.len(), |i| depth_map(&views, i, &nbrs[i], opts));
+        let points = fuse(&views, &maps, &nbrs, opts)
+            .into_iter()
+            .map(|p| Point {
+                xyz: p.xyz,
+                rgb: p.rgb,
+                confidence: p.confidence,
+                frame: frames[p.frame],
+            })
+            .collect();
+        let mut depth = vec![None; clip.frames.len()];
+        for (i, m) in maps.into_iter().enumerate() {
+            depth[frames[i]] = Some((m.depth, m.scale));
+        }
+        (points, depth)
+    }
+}

@@ -1,0 +1,428 @@
+//! Incremental registration: the initial pair, then each next frame by PnP, new points by
+//! triangulation, bundle adjustment after every step; the sparse model densification starts from.
+
+use super::bundle::{BundleOptions, Observation, bundle_adjust};
+use super::features::{Features, hamming};
+use super::pose::{Intrinsics, Pose};
+use super::solvers::{
+    RansacOptions, pnp_ransac, refine_pose, triangulate, triangulation_angle_deg,
+};
+use super::tracks::Tracks;
+use nalgebra::{Vector2, Vector3};
+
+/// A verified pair: inlier matches and, when the pair has parallax, its relative pose.
+pub struct PairGeometry {
+    pub frames: (usize, usize),
+    pub inliers: Vec<(usize, usize)>,
+    /// Pose of the second frame with the first at the identity, |t| = 1.
+    pub relative: Option<Pose>,
+    /// Median triangulation angle of the inliers (degrees).
+    pub angle_deg: f64,
+}
+
+/// Thresholds of the registration (pixels and counts).
+pub struct Settings {
+    pub pnp_threshold_px: f64,
+    pub min_pnp_inliers: usize,
+    pub max_reprojection_px: f64,
+    pub min_angle_deg: f64,
+    pub refine_focal: bool,
+    pub seed: u64,
+}
+
+/// The sparse model: world-to-camera poses, one point per track, per-frame problems.
+pub struct Sparse {
+    /// The tracks, extended by guided matching.
+    pub tracks: Tracks,
+    pub poses: Vec<Option<Pose>>,
+    pub intr: Intrinsics,
+    pub points: Vec<Option<Vector3<f64>>>,
+    pub errors: Vec<Option<String>>,
+    pub rmse_px: f64,
+}
+
+struct State<'a> {
+    tracks: Tracks,
+    feats: &'a [Features],
+    uv: &'a [Vec<Vector2<f64>>],
+    s: &'a Settings,
+    sparse: Sparse,
+    retired: Vec<bool>,
+    fixed: usize,
+}
+
+/// Registers every frame it can, starting from the best-conditioned pair of `pairs`.
+pub fn register(
+    tracks: Tracks,
+    feats: &[Features],
+    uv: &[Vec<Vector2<f64>>],
+    pairs: &[PairGeometry],
+    intr: Intrinsics,
+    s: &Settings,
+    names: &[String],
+) -> Result<Sparse, String> {
+    let n = uv.len();
+    let init = initial_pair(pairs).ok_or_else(|| {
+        format!(
+            "none of the {} verified pairs has enough parallax (median triangulation angle ≥ 2°) off a single plane",
+            pairs.len()
+        )
+    })?;
+    let (a, b) = init.frames;
+    let n_tracks = tracks.tracks.len();
+    let mut st = State {
+        tracks,
+        feats,
+        uv,
+        s,
+        sparse: Sparse {
+            tracks: Tracks::default(),
+            poses: vec![None; n],
+            intr,
+            points: vec![None; n_tracks],
+            errors: vec![None; n],
+            rmse_px: f64::NAN,
+        },
+        retired: vec![false; n_tracks],
+        fixed: a,
+    };
+    st.sparse.poses[a] = Some(Pose::identity());
+    st.sparse.poses[b] = init.relative;
+    st.triangulate_new();
+    st.adjust(15, false);
+    let mut failed = vec![false; n];
+    // Next: the unregistered frame that sees the most points; by PnP, else from a verified pair.
+    loop {
+        let mut order: Vec<(usize, usize)> = (0..n)
+            .filter(|&f| st.sparse.poses[f].is_none() && !failed[f])
+            .map(|f| (st.known_points(f).len(), f))
+            .collect();
+        order.sort_by(|a, b| b.cmp(a));
+        let mut placed = false;
+        for &(_, f) in &order {
+            let pose = st
+                .localize(f)
+                .or_else(|why| st.place_by_pair(f, pairs).ok_or(why));
+            match pose {
+                Ok(pose) => {
+                    st.sparse.poses[f] = Some(pose);
+                    st.extend_tracks(f);
+                    st.triangulate_new();
+                    st.adjust(10, false);
+                    placed = true;
+                    break;
+                }
+                Err(why) => st.sparse.errors[f] = Some(format!("{}: {why}", names[f])),
+            }
+        }
+        if !placed {
+            for &(_, f) in &order {
+                failed[f] = true;
+            }
+            break;
+        }
+    }
+    for f in 0..n {
+        if st.sparse.poses[f].is_some() {
+            st.sparse.errors[f] = None;
+            st.extend_tracks(f);
+        }
+    }
+    st.triangulate_new();
+    st.adjust(40, s.refine_focal);
+    st.reject_outliers();
+    st.adjust(20, s.refine_focal);
+    st.sparse.tracks = st.tracks;
+    Ok(st.sparse)
+}
+
+/// The pair with the most inliers weighted by parallax (full weight from 8°, none under 3°);
+/// failing that, the one with the widest angle over 2°.
+fn initial_pair(pairs: &[PairGeometry]) -> Option<&PairGeometry> {
+    let usable = || pairs.iter().filter(|p| p.relative.is_some());
+    let score = |p: &PairGeometry| p.inliers.len() as f64 * p.angle_deg.min(8.0) / 8.0;
+    usable()
+        .filter(|p| p.angle_deg >= 3.0)
+        .max_by(|x, y| score(x).total_cmp(&score(y)))
+        .or_else(|| {
+            usable()
+                .filter(|p| p.angle_deg >= 2.0)
+                .max_by(|x, y| x.angle_deg.total_cmp(&y.angle_deg))
+        })
+}
+
+impl State<'_> {
+    /// (point, keypoint pixel) of the triangulated tracks that frame `f` observes.
+    fn known_points(&self, f: usize) -> Vec<(Vector3<f64>, Vector2<f64>)> {
+        let mut v: Vec<_> = self.tracks.of[f]
+            .iter()
+            .filter_map(|(&k, &t)| self.sparse.points[t].map(|p| (k, p)))
+            .collect();
+        v.sort_by_key(|x| x.0);
+        v.into_iter().map(|(k, p)| (p, self.uv[f][k])).collect()
+    }
+
+    fn localize(&self, f: usize) -> Result<Pose, String> {
+        let known = self.known_points(f);
+        if known.len() < self.s.min_pnp_inliers {
+            return Err(format!(
+                "sees {} reconstructed points (needs {}): too few matches with the registered frames",
+                known.len(),
+                self.s.min_pnp_inliers
+            ));
+        }
+        let intr = &self.sparse.intr;
+        let pts: Vec<_> = known.iter().map(|k| k.0).collect();
+        let x: Vec<_> = known.iter().map(|k| intr.normalize(&k.1)).collect();
+        let opts = RansacOptions {
+            threshold: self.s.pnp_threshold_px / intr.f,
+            seed: self.s.seed ^ f as u64,
+            ..RansacOptions::default()
+        };
+        let (pose, inliers) = pnp_ransac(&pts, &x, &opts)
+            .ok_or_else(|| format!("PnP found no pose from {} points", pts.len()))?;
+        let count = inliers.iter().filter(|&&i| i).count();
+        if count < self.s.min_pnp_inliers {
+            return Err(format!(
+                "PnP kept {count} of {} points (needs {})",
+                pts.len(),
+                self.s.min_pnp_inliers
+            ));
+        }
+        Ok(refine_pose(&pose, &pts, &x, &inliers))
+    }
+
+    /// A frame that PnP cannot place, from its relative pose to a registered frame, the scale
+    /// taken from the points both see (the median depth ratio over ≥ 5 of them).
+    fn place_by_pair(&self, f: usize, pairs: &[PairGeometry]) -> Option<Pose> {
+        let intr = &self.sparse.intr;
+        let mut best: Option<(usize, Pose)> = None;
+        for p in pairs {
+            let (g, rel, flip) = match p.frames {
+                (a, b) if b == f => (a, p.relative?, false),
+                (a, b) if a == f => (b, p.relative?.inverse(), true),
+                _ => continue,
+            };
+            let Some(pose_g) = self.sparse.poses[g] else {
+                continue;
+            };
+            let mut ratios = Vec::new();
+            for &(ka, kb) in &p.inliers {
+                let (kg, kf) = if flip { (kb, ka) } else { (ka, kb) };
+                let Some(x) = self.tracks.of[g]
+                    .get(&kg)
+                    .and_then(|&t| self.sparse.points[t])
+                else {
+                    continue;
+                };
+                let (xg, xf) = (
+                    intr.normalize(&self.uv[g][kg]),
+                    intr.normalize(&self.uv[f][kf]),
+                );
+                if let Some(y) = triangulate(&[Pose::identity(), rel], &[xg, xf]) {
+                    ratios.push(pose_g.apply(&x).z / y.z);
+                }
+            }
+            if ratios.len() < 5 || best.as_ref().is_some_and(|b| b.0 >= ratios.len()) {
+                continue;
+            }
+            let scale = crate::metrics::median(&mut ratios);
+            if scale.is_finite() && scale > 0.0 {
+                let step = Pose {
+                    r: rel.r,
+                    t: rel.t * scale,
+                };
+                best = Some((ratios.len(), step.compose(&pose_g)));
+            }
+        }
+        best.map(|b| b.1)
+    }
+
+    /// Guided matching: every point projected into registered frame `f` takes the keypoint
+    /// nearest in descriptor within a few pixels that has no point yet (merging that keypoint's
+    /// track into the point's), so tracks span more frames.
+    fn extend_tracks(&mut self, f: usize) {
+        const RADIUS_PX: f64 = 6.0;
+        const MAX_DISTANCE: u32 = 50;
+        let Some(pose) = self.sparse.poses[f] else {
+            return;
+        };
+        let intr = self.sparse.intr;
+        let cell = 16.0;
+        let mut grid: std::collections::HashMap<(i64, i64), Vec<usize>> = Default::default();
+        for (k, p) in self.uv[f].iter().enumerate() {
+            let free = self.tracks.of[f]
+                .get(&k)
+                .is_none_or(|&t| self.sparse.points[t].is_none());
+            if free {
+                grid.entry(((p.x / cell) as i64, (p.y / cell) as i64))
+                    .or_default()
+                    .push(k);
+            }
+        }
+        let mut taken = std::collections::HashSet::new();
+        for t in 0..self.tracks.tracks.len() {
+            let Some(x) = self.sparse.points[t] else {
+                continue;
+            };
+            if self.tracks.tracks[t].iter().any(|o| o.0 == f) {
+                continue;
+            }
+            let Some(q) = intr.project(&pose.apply(&x)) else {
+                continue;
+            };
+            let (ci, cj) = ((q.x / cell) as i64, (q.y / cell) as i64);
+            let mut best: Option<(u32, usize)> = None;
+            for di in -1..=1 {
+                for dj in -1..=1 {
+                    for &k in grid.get(&(ci + di, cj + dj)).into_iter().flatten() {
+                        if taken.contains(&k) || (self.uv[f][k] - q).norm() > RADIUS_PX {
+                            continue;
+                        }
+                        let d = self.tracks.tracks[t]
+                            .iter()
+                            .map(|&(g, kg)| {
+                                hamming(
+                                    &self.feats[g].descriptors[kg],
+                                    &self.feats[f].descriptors[k],
+                                )
+                            })
+                            .min()
+                            .unwrap_or(u32::MAX);
+                        if d <= MAX_DISTANCE && best.is_none_or(|b| d < b.0) {
+                            best = Some((d, k));
+                        }
+                    }
+                }
+            }
+            if let Some((_, k)) = best {
+                taken.insert(k);
+                self.merge(t, f, k);
+            }
+        }
+    }
+
+    /// Adds keypoint `k` of frame `f` to track `t`, with the rest of the keypoint's own track when
+    /// that shares no frame with `t`.
+    fn merge(&mut self, t: usize, f: usize, k: usize) {
+        let moved = match self.tracks.of[f].get(&k) {
+            None => vec![(f, k)],
+            Some(&u) => {
+                let frames: Vec<usize> = self.tracks.tracks[t].iter().map(|o| o.0).collect();
+                if self.tracks.tracks[u].iter().any(|o| frames.contains(&o.0)) {
+                    return;
+                }
+                self.retired[u] = true;
+                std::mem::take(&mut self.tracks.tracks[u])
+            }
+        };
+        for (g, kg) in moved {
+            self.tracks.of[g].insert(kg, t);
+            self.tracks.tracks[t].push((g, kg));
+        }
+    }
+
+    /// Triangulates tracks with ≥ 2 registered views that have no point yet.
+    fn triangulate_new(&mut self) {
+        let intr = self.sparse.intr;
+        for (t, obs) in self.tracks.tracks.iter().enumerate() {
+            if self.sparse.points[t].is_some() || self.retired[t] {
+                continue;
+            }
+            let seen: Vec<(Pose, Vector2<f64>)> = obs
+                .iter()
+                .filter_map(|&(f, k)| self.sparse.poses[f].map(|p| (p, self.uv[f][k])))
+                .collect();
+            if seen.len() < 2 {
+                continue;
+            }
+            let poses: Vec<Pose> = seen.iter().map(|s| s.0).collect();
+            let x: Vec<_> = seen.iter().map(|s| intr.normalize(&s.1)).collect();
+            let Some(p) = triangulate(&poses, &x) else {
+                continue;
+            };
+            let centres: Vec<_> = poses.iter().map(Pose::center).collect();
+            if triangulation_angle_deg(&centres, &p) < self.s.min_angle_deg {
+                continue;
+            }
+            if seen.iter().all(|(pose, uv)| {
+                intr.project(&pose.apply(&p))
+                    .is_some_and(|q| (q - uv).norm() < self.s.max_reprojection_px)
+            }) {
+                self.sparse.points[t] = Some(p);
+            }
+        }
+    }
+
+    /// Drops points with an observation reprojecting worse than the threshold.
+    fn reject_outliers(&mut self) {
+        let intr = self.sparse.intr;
+        for (t, obs) in self.tracks.tracks.iter().enumerate() {
+            let Some(p) = self.sparse.points[t] else {
+                continue;
+            };
+            let bad = obs.iter().any(|&(f, k)| {
+                self.sparse.poses[f].is_some_and(|pose| {
+                    intr.project(&pose.apply(&p))
+                        .is_none_or(|q| (q - self.uv[f][k]).norm() > self.s.max_reprojection_px)
+                })
+            });
+            if bad {
+                self.sparse.points[t] = None;
+                self.retired[t] = true;
+            }
+        }
+    }
+
+    /// Bundle adjustment of every registered frame and point.
+    fn adjust(&mut self, iterations: usize, refine_focal: bool) {
+        let frames: Vec<usize> = (0..self.sparse.poses.len())
+            .filter(|&f| self.sparse.poses[f].is_some())
+            .collect();
+        let mut cam_of = vec![usize::MAX; self.sparse.poses.len()];
+        for (i, &f) in frames.iter().enumerate() {
+            cam_of[f] = i;
+        }
+        let mut poses: Vec<Pose> = frames
+            .iter()
+            .filter_map(|&f| self.sparse.poses[f])
+            .collect();
+        let mut ids = Vec::new();
+        let mut points = Vec::new();
+        let mut obs = Vec::new();
+        for (t, track) in self.tracks.tracks.iter().enumerate() {
+            let Some(p) = self.sparse.points[t] else {
+                continue;
+            };
+            for &(f, k) in track {
+                if cam_of[f] != usize::MAX {
+                    obs.push(Observation {
+                        camera: cam_of[f],
+                        point: points.len(),
+                        uv: self.uv[f][k],
+                    });
+                }
+            }
+            ids.push(t);
+            points.push(p);
+        }
+        let opts = BundleOptions {
+            max_iterations: iterations,
+            loss_px: 2.0,
+            refine_focal,
+            fixed_cameras: vec![cam_of[self.fixed]],
+            ..BundleOptions::default()
+        };
+        let mut intr = self.sparse.intr;
+        if let Ok(report) = bundle_adjust(&mut poses, &mut points, &mut intr, &obs, &opts) {
+            for (i, &f) in frames.iter().enumerate() {
+                self.sparse.poses[f] = Some(poses[i]);
+            }
+            for (i, &t) in ids.iter().enumerate() {
+                self.sparse.points[t] = Some(points[i]);
+            }
+            self.sparse.intr = intr;
+            self.sparse.rmse_px = report.final_rmse_px;
+        }
+    }
+}
