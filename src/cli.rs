@@ -1,7 +1,9 @@
 //! The `uavloc` command line (native only).
 
+use crate::localize::{LocalizeOptions, Validation};
 use crate::reconstruct::{ClassicalEngine, Clip, export};
 use crate::synth::{self, SynthConfig, Trajectory};
+use crate::{gallery, pipeline};
 use crate::{gpu, metrics, result::LocResult, scene};
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand, ValueEnum};
@@ -87,6 +89,30 @@ enum Command {
         #[arg(long)]
         no_xyz: bool,
     },
+    /// Localize a scene's clip: reconstruct it, draw the BEV, retrieve and align the top-K
+    /// gallery candidates, validate them and give every frame's position and heading. Writes
+    /// OUT/result.json (uavloc-result/1), OUT/trajectory.geojson, OUT/bev.png and
+    /// OUT/candidates.jpg; prints per-stage timings (and the metrics when the scene has ground
+    /// truth).
+    Localize {
+        /// Scene folder or scene.json.
+        scene: PathBuf,
+        #[arg(long, value_enum, default_value_t = Engine::Classical)]
+        engine: Engine,
+        #[arg(long, default_value = "out/localize")]
+        out: PathBuf,
+        /// Candidates aligned and validated.
+        #[arg(long, default_value_t = 10)]
+        top_k: usize,
+        /// BEV refinement iterations (0–3).
+        #[arg(long, default_value_t = 1)]
+        refine: usize,
+        #[arg(long, value_enum, default_value_t = Validation::Both)]
+        validation: Validation,
+        /// Ignore the scene's field of view and estimate the focal length.
+        #[arg(long)]
+        no_fov: bool,
+    },
     /// Reconstruct a scene's clip (camera poses and a dense coloured point cloud) and write
     /// OUT/points.ply and OUT/cameras.json; prints per-stage timings and the frames it could not
     /// register.
@@ -151,6 +177,64 @@ enum Backend {
     Wgpu,
     Flex,
     Ndarray,
+}
+
+/// result.json, trajectory.geojson, bev.png and candidates.jpg of a run.
+fn write_outputs(out: &std::path::Path, run: &pipeline::SceneRun) -> Result<()> {
+    std::fs::create_dir_all(out).with_context(|| out.display().to_string())?;
+    let write = |name: &str, bytes: &[u8]| {
+        let p = out.join(name);
+        std::fs::write(&p, bytes).with_context(|| p.display().to_string())
+    };
+    write("result.json", run.result.to_json().as_bytes())?;
+    write(
+        "trajectory.geojson",
+        serde_json::to_string_pretty(&pipeline::geojson(&run.result))?.as_bytes(),
+    )?;
+    if let Ok(l) = &run.localization {
+        let p = out.join("bev.png");
+        l.bev
+            .rgb
+            .save(&p)
+            .with_context(|| p.display().to_string())?;
+        let thumbs: Vec<(image::RgbImage, bool)> = std::iter::once((l.bev.rgb.clone(), false))
+            .chain(
+                l.candidates
+                    .iter()
+                    .enumerate()
+                    .map(|(k, c)| (run.tiles[c.tile].image.clone(), Some(k) == l.chosen)),
+            )
+            .collect();
+        let sheet = crate::sheet::contact_sheet(&thumbs, 200, 6);
+        let p = out.join("candidates.jpg");
+        sheet.save(&p).with_context(|| p.display().to_string())?;
+    }
+    Ok(())
+}
+
+/// The exact camera-to-world poses of a synthetic scene (its synth.json), if there is one.
+fn synth_cameras(dir: &std::path::Path) -> Option<Vec<crate::reconstruct::Pose>> {
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("synth.json")).ok()?).ok()?;
+    let vec3 = |c: &serde_json::Value, k: &str| -> Option<nalgebra::Vector3<f64>> {
+        let a = c.get(k)?.as_array()?;
+        Some(nalgebra::Vector3::new(
+            a.first()?.as_f64()?,
+            a.get(1)?.as_f64()?,
+            a.get(2)?.as_f64()?,
+        ))
+    };
+    v.get("cameras")?
+        .as_array()?
+        .iter()
+        .map(|c| {
+            let axes = [vec3(c, "right")?, vec3(c, "down")?, vec3(c, "forward")?];
+            Some(crate::reconstruct::Pose {
+                r: nalgebra::Matrix3::from_columns(&axes),
+                t: vec3(c, "center")?,
+            })
+        })
+        .collect()
 }
 
 /// Decodes a loaded scene's frames into a clip.
@@ -279,6 +363,68 @@ fn run(cli: Cli) -> Result<()> {
                 stages.join(", "),
             );
         }
+        Command::Localize {
+            scene,
+            engine,
+            out,
+            top_k,
+            refine,
+            validation,
+            no_fov,
+        } => {
+            if matches!(engine, Engine::Vggt) {
+                bail!("--engine vggt: the VGGT engine is not built yet (issue 6); use classical");
+            }
+            if refine > 3 {
+                bail!("--refine {refine}: at most 3 iterations");
+            }
+            let s = scene::load(&scene)?;
+            let mut clip = load_clip(&s)?;
+            if no_fov {
+                clip.hfov_deg = None;
+            }
+            let opts = LocalizeOptions {
+                top_k,
+                refine,
+                validation,
+                ..LocalizeOptions::default()
+            };
+            let run = pipeline::run_scene(
+                &s,
+                &clip,
+                &opts,
+                &gallery::default_cache(),
+                &mut |stage, share| {
+                    eprint!(
+                        "\r[{:<30}] {stage:<16}",
+                        "#".repeat((30.0 * share) as usize)
+                    );
+                    true
+                },
+            )
+            .map_err(anyhow::Error::msg)?;
+            eprintln!();
+            write_outputs(&out, &run)?;
+            for (k, v) in &run.result.timings_ms {
+                println!("  {k:<20} {v:>9.1} ms");
+            }
+            for w in &run.warnings {
+                println!("warning: {w}");
+            }
+            if let Err(e) = &run.localization {
+                println!("not localized: {e}");
+            }
+            if s.scene.ground_truth.is_some() {
+                let m = metrics::aggregate(&[metrics::score(
+                    &s.scene,
+                    &s.footprints,
+                    &run.result,
+                    "result.json",
+                )?]);
+                print!("{}", metrics::table(&m));
+            }
+            println!("wrote {}", out.display());
+        }
         Command::Reconstruct { scene, out, no_fov } => {
             let s = scene::load(&scene)?;
             let mut clip = load_clip(&s)?;
@@ -314,6 +460,21 @@ fn run(cli: Cli) -> Result<()> {
             );
             for w in &r.warnings {
                 println!("warning: {w}");
+            }
+            if let Some(truth) = synth_cameras(&s.dir) {
+                let est: Vec<_> = r.frames.iter().map(|f| f.camera_to_world).collect();
+                if let Some(a) = crate::reconstruct::align::pose_accuracy(&est, &truth) {
+                    println!(
+                        "against synth.json after Sim(3): {}/{} registered, rotation median {:.3}° (max {:.3}°), centre median {:.3} % (max {:.3} %) of the {:.0} m trajectory",
+                        a.registered,
+                        a.frames,
+                        a.rotation_median_deg,
+                        a.rotation_max_deg,
+                        100.0 * a.center_median_rel,
+                        100.0 * a.center_max_rel,
+                        a.extent
+                    );
+                }
             }
             println!("wrote {} and {}", ply.display(), cams.display());
         }

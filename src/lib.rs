@@ -13,11 +13,14 @@ pub mod camera;
 #[cfg(not(target_arch = "wasm32"))]
 pub mod datasets;
 pub mod format;
+#[cfg(not(target_arch = "wasm32"))]
+pub mod gallery;
 pub mod geo;
 pub mod gpu;
 pub mod localize;
 pub mod metrics;
 pub mod par;
+pub mod pipeline;
 pub mod reconstruct;
 pub mod result;
 pub mod retrieve;

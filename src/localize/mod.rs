@@ -1,5 +1,433 @@
-//! Stages 2–5: ground plane and BEV, retrieval, candidate alignment and validation, absolute pose.
+//! Stages 2–5: ground plane and BEV ([`ground`], [`bev`]), retrieval of the top-K tiles by GeM
+//! descriptors ([`matcher`]), alignment of each candidate and validation ([`validate`]), BEV
+//! refinement, and each frame's absolute pose ([`absolute`]).
 
 pub mod absolute;
 pub mod bev;
 pub mod ground;
+pub mod matcher;
+pub mod validate;
+
+use crate::metrics::median;
+use crate::reconstruct::Reconstruction;
+use absolute::{AbsolutePose, Similarity2, TileGeo, locate};
+use bev::{Bev, BevFrame, rasterise};
+use image::RgbImage;
+use matcher::{Alignment, Raster};
+use nalgebra::Vector3;
+pub use validate::Validation;
+
+/// A gallery tile with its geography.
+pub struct GalleryTile {
+    pub id: String,
+    pub image: RgbImage,
+    pub geo: TileGeo,
+}
+
+/// Options of the localizer; the defaults are the method's.
+#[derive(Debug, Clone)]
+pub struct LocalizeOptions {
+    pub top_k: usize,
+    /// BEV refinement iterations (0–3).
+    pub refine: usize,
+    pub validation: Validation,
+    /// UAV altitudes (m above ground) tried to set the BEV's metric scale before alignment.
+    pub altitudes_m: Vec<f64>,
+    /// Largest BEV side in pixels.
+    pub max_bev_px: u32,
+    pub seed: u64,
+}
+
+impl Default for LocalizeOptions {
+    fn default() -> Self {
+        LocalizeOptions {
+            top_k: 10,
+            refine: 1,
+            validation: Validation::Both,
+            altitudes_m: (0..7).map(|k| 50.0 * 2f64.sqrt().powi(k)).collect(),
+            max_bev_px: 1024,
+            seed: 11,
+        }
+    }
+}
+
+/// One aligned and validated candidate.
+#[derive(Debug, Clone)]
+pub struct Candidate {
+    pub tile: usize,
+    pub retrieval: f32,
+    pub alignment: Option<Alignment>,
+    /// Metres per local unit implied by the alignment.
+    pub meters_per_unit: f64,
+    pub geometric: f64,
+    pub feature: f64,
+    pub score: f64,
+}
+
+/// What the localizer found.
+pub struct Localization {
+    /// Every tile ranked by its final retrieval similarity, best first.
+    pub ranking: Vec<(usize, f32)>,
+    /// The top-K candidates of the last round, in ranking order.
+    pub candidates: Vec<Candidate>,
+    /// Index into `candidates` of the reference candidate.
+    pub chosen: Option<usize>,
+    /// Per frame of the reconstruction.
+    pub frames: Vec<Option<AbsolutePose>>,
+    /// In [0, 1]: how much the chosen candidate stands out and correlates.
+    pub confidence: f64,
+    /// The north-up BEV at the chosen tile's resolution (or the first BEV when none was chosen).
+    pub bev: Bev,
+    /// The chosen candidate's map from BEV pixels to tile pixels.
+    pub bev_to_tile: Option<Similarity2>,
+    pub warnings: Vec<String>,
+    pub timings_ms: Vec<(&'static str, f64)>,
+}
+
+/// Descriptors of every gallery tile (computed once per gallery and cached by the caller).
+pub fn describe_gallery(tiles: &[GalleryTile]) -> Vec<Vec<f32>> {
+    crate::par::map(tiles.len(), |i| matcher::tile_descriptor(&tiles[i].image))
+}
+
+fn now() -> web_time::Instant {
+    web_time::Instant::now()
+}
+
+/// Localizes a reconstruction against a gallery whose tile descriptors are `descriptors`.
+pub fn localize(
+    rec: &Reconstruction,
+    tiles: &[GalleryTile],
+    descriptors: &[Vec<f32>],
+    o: &LocalizeOptions,
+    progress: &mut dyn FnMut(&str, f64) -> bool,
+) -> Result<Localization, String> {
+    let mut timings = Vec::new();
+    let mut warnings = Vec::new();
+    let mut t0 = now();
+    let mut lap = |name, t0: &mut web_time::Instant| {
+        timings.push((name, t0.elapsed().as_secs_f64() * 1e3));
+        *t0 = now();
+    };
+    if tiles.is_empty() || descriptors.len() != tiles.len() {
+        return Err(format!(
+            "gallery: {} tiles and {} descriptors",
+            tiles.len(),
+            descriptors.len()
+        ));
+    }
+    if tiles.len() == 1 {
+        warnings.push("gallery: a single tile, so retrieval cannot rank anything".into());
+    }
+    let reg = rec.registered();
+    let cams: Vec<Vector3<f64>> = reg
+        .iter()
+        .filter_map(|&f| rec.frames[f].camera_to_world.map(|p| p.t))
+        .collect();
+    if cams.is_empty() {
+        return Err("no frame was reconstructed".into());
+    }
+    let pts: Vec<Vector3<f64>> = rec.points.iter().map(|p| p.xyz).collect();
+    cancel(progress("ground plane", 0.0))?;
+    let fit = ground::fit(&pts, &cams, o.seed)?;
+    let mut heights: Vec<f64> = cams.iter().map(|c| fit.plane.height(c)).collect();
+    let h = median(&mut heights);
+    lap("ground", &mut t0);
+
+    // First BEV: axes from the first camera's view direction, cell from the point density.
+    let forward = rec.frames[reg[0]]
+        .camera_to_world
+        .map(|p| p.r.column(2).into_owned())
+        .unwrap_or(Vector3::y());
+    let centroid = pts.iter().sum::<Vector3<f64>>() / pts.len() as f64;
+    let probe = BevFrame::new(&fit.plane, &centroid, &forward, 1.0, 1, 1)
+        .ok_or("the cameras look straight down the ground normal: no BEV axes")?;
+    let (half, cell) = footprint(&probe, &pts, o.max_bev_px);
+    let side = ((2.0 * half / cell).ceil() as u32).clamp(16, o.max_bev_px);
+    let frame = BevFrame::new(&fit.plane, &centroid, &forward, cell, side, side)
+        .ok_or("degenerate BEV frame")?;
+    let first = rasterise(&rec.points, &frame);
+    if first.valid_share() < 0.05 {
+        return Err(format!(
+            "the BEV is almost empty ({:.1} % of {side}×{side} cells seen)",
+            100.0 * first.valid_share()
+        ));
+    }
+    if first.valid_share() < 0.2 {
+        warnings.push(format!(
+            "the BEV is sparse: {:.0} % of its cells seen",
+            100.0 * first.valid_share()
+        ));
+    }
+    lap("bev", &mut t0);
+
+    // Retrieval under each altitude hypothesis (metres per local unit = altitude / height).
+    cancel(progress("retrieval", 0.25))?;
+    let raster = Raster {
+        rgb: first.rgb.clone(),
+        mask: first.mask.clone(),
+    };
+    let centre = [f64::from(side) / 2.0; 2];
+    let tile_m = tiles[0].geo.meters_per_pixel * f64::from(tiles[0].geo.width);
+    let queries: Vec<(f64, Vec<Vec<f32>>)> = crate::par::map(o.altitudes_m.len(), |k| {
+        let m = o.altitudes_m[k] / h;
+        (
+            m,
+            matcher::query_descriptors(&raster, centre, tile_m / (cell * m)),
+        )
+    });
+    let mut best: Vec<(f32, f64)> = vec![(-1.0, 0.0); tiles.len()];
+    for (i, d) in descriptors.iter().enumerate() {
+        for (m, q) in &queries {
+            let (s, idx) = matcher::descriptor::best_match(q, d);
+            if s > best[i].0 {
+                let factor = matcher::descriptor::SCALES[idx / matcher::descriptor::ROTATIONS];
+                best[i] = (s, m / factor);
+            }
+        }
+    }
+    lap("retrieval", &mut t0);
+
+    let mut round = 0;
+    let mut north_up: Option<(Bev, f64)> = None;
+    loop {
+        let mut ranking: Vec<(usize, f32)> = best.iter().map(|b| b.0).enumerate().collect();
+        ranking.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
+        let top: Vec<usize> = ranking.iter().take(o.top_k).map(|r| r.0).collect();
+        cancel(progress(
+            "alignment",
+            0.4 + 0.5 * round as f64 / (o.refine + 1) as f64,
+        ))?;
+        let mut cands: Vec<(Candidate, BevFrame)> = crate::par::map(top.len(), |k| {
+            let i = top[k];
+            // The retrieval's scale is rough: align under every altitude hypothesis (after
+            // refinement, the known scale) and keep the best correlation.
+            let towards = north_up.as_ref().map_or(forward, |n| n.0.frame.north);
+            let scales: Vec<f64> = match &north_up {
+                Some(n) => vec![n.1],
+                None => queries.iter().map(|q| q.0).collect(),
+            };
+            scales
+                .iter()
+                .map(|&m| {
+                    let k = shrink(cell * m, tiles[i].geo.meters_per_pixel);
+                    align_candidate(
+                        rec, &fit.plane, &centroid, &towards, i, &tiles[i], m, k, best[i].0, &frame,
+                    )
+                })
+                .max_by(|a, b| peak_of(&a.0).total_cmp(&peak_of(&b.0)))
+                .expect("at least one scale hypothesis")
+        });
+        let valid: Vec<f64> = cands
+            .iter()
+            .map(|c| c.0.alignment.map_or(0.0, |a| a.valid_overlap_px as f64))
+            .collect();
+        let dist: Vec<f64> = cands
+            .iter()
+            .map(|(c, f)| {
+                let g = &tiles[c.tile].geo;
+                c.alignment.map_or(f64::from(g.width), |a| {
+                    let p = sim(&a).apply([f64::from(f.width) / 2.0, f64::from(f.height) / 2.0]);
+                    (p[0] - f64::from(g.width) / 2.0).hypot(p[1] - f64::from(g.height) / 2.0)
+                })
+            })
+            .collect();
+        let peaks: Vec<f64> = cands
+            .iter()
+            .map(|c| c.0.alignment.map_or(-1.0, |a| f64::from(a.peak)))
+            .collect();
+        let geo = validate::geometric(&valid, &dist);
+        let feat = validate::feature(&peaks);
+        for (k, (c, _)) in cands.iter_mut().enumerate() {
+            c.geometric = geo[k];
+            c.feature = feat[k];
+            c.score = match o.validation {
+                Validation::None => f64::from(c.retrieval),
+                Validation::Geometric => geo[k],
+                Validation::Feature => feat[k],
+                Validation::Both => geo[k] + feat[k],
+            };
+        }
+        let chosen = (0..cands.len())
+            .filter(|&k| cands[k].0.alignment.is_some())
+            .max_by(|&a, &b| cands[a].0.score.total_cmp(&cands[b].0.score));
+        lap(
+            if round == 0 {
+                "alignment"
+            } else {
+                "refinement"
+            },
+            &mut t0,
+        );
+        let Some(ci) = chosen else {
+            return Err("no candidate tile could be aligned with the BEV".into());
+        };
+        if round < o.refine {
+            // Refine: the chosen alignment fixes heading and scale; redraw the BEV north-up at
+            // the tile's resolution and retrieve again with that scale.
+            let (c, f) = &cands[ci];
+            let a = c.alignment.ok_or("unaligned candidate")?;
+            let g = &tiles[c.tile].geo;
+            let m = c.meters_per_unit;
+            let k = shrink(cell * m, g.meters_per_pixel);
+            let north = rotate_to_north(f, &a);
+            let nside = (2 * g.width.max(g.height) / k).clamp(32, o.max_bev_px);
+            let ncell = f64::from(k) * g.meters_per_pixel / m;
+            let nf = BevFrame::new(&fit.plane, &centroid, &north, ncell, nside, nside)
+                .ok_or("degenerate refined BEV")?;
+            let nb = rasterise(&rec.points, &nf);
+            let r = Raster {
+                rgb: nb.rgb.clone(),
+                mask: nb.mask.clone(),
+            };
+            let c2 = [f64::from(nside) / 2.0; 2];
+            let q = matcher::query_descriptors(&r, c2, f64::from(g.width / k));
+            for (i, d) in descriptors.iter().enumerate() {
+                best[i] = (matcher::similarity(&q, d), m);
+            }
+            north_up = Some((nb, m));
+            round += 1;
+            continue;
+        }
+        let (c, f) = &cands[ci];
+        let a = sim(&c.alignment.ok_or("unaligned candidate")?);
+        let g = tiles[c.tile].geo;
+        let frames = rec
+            .frames
+            .iter()
+            .map(|fr| fr.camera_to_world.map(|p| locate(&p, f, &a, &g)))
+            .collect();
+        let peak = peaks[ci];
+        let confidence = (c.feature * ((peak - 0.1) / 0.3).clamp(0.0, 1.0)).clamp(0.0, 1.0);
+        if confidence < 0.3 {
+            warnings.push(format!(
+                "low confidence {confidence:.2}: the best alignment (tile {}) correlates at {peak:.2}; the site may not be in the gallery",
+                tiles[c.tile].id
+            ));
+        }
+        let bev = north_up.map(|n| n.0).unwrap_or(first);
+        let bev_to_tile = Some(a);
+        let chosen_k = Some(ci);
+        let candidates = cands.into_iter().map(|c| c.0).collect();
+        lap("absolute pose", &mut t0);
+        cancel(progress("done", 1.0))?;
+        return Ok(Localization {
+            ranking,
+            candidates,
+            chosen: chosen_k,
+            frames,
+            confidence,
+            bev,
+            bev_to_tile,
+            warnings,
+            timings_ms: timings,
+        });
+    }
+}
+
+fn peak_of(c: &Candidate) -> f32 {
+    c.alignment.map_or(-1.0, |a| a.peak)
+}
+
+/// Tile pixels per BEV pixel for alignment: the BEV's own density-limited resolution (metres
+/// per cell) over the tile's, at least 1.
+fn shrink(bev_cell_m: f64, tile_mpp: f64) -> u32 {
+    (bev_cell_m / tile_mpp).round().clamp(1.0, 8.0) as u32
+}
+
+fn cancel(go_on: bool) -> Result<(), String> {
+    if go_on {
+        Ok(())
+    } else {
+        Err("cancelled".into())
+    }
+}
+
+fn sim(a: &Alignment) -> Similarity2 {
+    Similarity2 {
+        theta: a.theta,
+        scale: a.scale,
+        t: a.t,
+    }
+}
+
+/// Half-side of the square around the centroid holding 96 % of the points (local units) and a
+/// cell size giving about two points per seen cell, within `max_px` cells a side.
+fn footprint(frame: &BevFrame, pts: &[Vector3<f64>], max_px: u32) -> (f64, f64) {
+    let mut r: Vec<f64> = pts
+        .iter()
+        .map(|p| {
+            let ([x, y], _) = frame.to_px(p);
+            x.abs().max(y.abs())
+        })
+        .collect();
+    r.sort_by(f64::total_cmp);
+    let half = r[(r.len() * 96 / 100).min(r.len() - 1)].max(1e-9);
+    let cell = ((2.0 * half).powi(2) / (pts.len() as f64 / 2.0)).sqrt();
+    (half, cell.max(2.0 * half / f64::from(max_px)))
+}
+
+/// The direction in the ground plane that the alignment maps to tile north (image up).
+fn rotate_to_north(f: &BevFrame, a: &Alignment) -> Vector3<f64> {
+    // Tile up is (0, −1) in pixels; R(−θ) takes it back to BEV pixels (−sin θ, −cos θ), and BEV
+    // pixel y points to −north.
+    let (s, c) = a.theta.sin_cos();
+    f.north * c - f.east * s
+}
+
+/// Draws the BEV for one candidate at `k` tile pixels per BEV pixel (metres per unit `m`), two
+/// tile sides across, and aligns it with the tile shrunk `k` times; the alignment is returned
+/// in full tile pixels.
+#[allow(clippy::too_many_arguments)]
+fn align_candidate(
+    rec: &Reconstruction,
+    plane: &ground::Plane,
+    centroid: &Vector3<f64>,
+    towards: &Vector3<f64>,
+    i: usize,
+    tile: &GalleryTile,
+    m: f64,
+    k: u32,
+    retrieval: f32,
+    fallback: &BevFrame,
+) -> (Candidate, BevFrame) {
+    let g = &tile.geo;
+    let side = (2 * g.width.max(g.height) / k).clamp(32, 1024);
+    let cell = f64::from(k) * g.meters_per_pixel / m;
+    let frame = BevFrame::new(plane, centroid, towards, cell, side, side).unwrap_or(BevFrame {
+        cell: f64::NAN,
+        ..*fallback
+    });
+    let small = image::imageops::resize(
+        &tile.image,
+        (g.width / k).max(16),
+        (g.height / k).max(16),
+        image::imageops::FilterType::Triangle,
+    );
+    let alignment = frame.cell.is_finite().then(|| {
+        let bev = rasterise(&rec.points, &frame);
+        let r = Raster {
+            rgb: bev.rgb,
+            mask: bev.mask,
+        };
+        matcher::align(&r, &small).map(|a| Alignment {
+            scale: a.scale * f64::from(g.width) / f64::from(small.width()),
+            t: a.t
+                .map(|v| v * f64::from(g.width) / f64::from(small.width())),
+            ..a
+        })
+    });
+    let alignment = alignment.flatten();
+    let meters_per_unit = alignment.map_or(m, |a| a.scale * g.meters_per_pixel / frame.cell);
+    (
+        Candidate {
+            tile: i,
+            retrieval,
+            alignment,
+            meters_per_unit,
+            geometric: 0.0,
+            feature: 0.0,
+            score: 0.0,
+        },
+        frame,
+    )
+}
