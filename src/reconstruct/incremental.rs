@@ -61,13 +61,44 @@ pub fn register(
     s: &Settings,
     names: &[String],
 ) -> Result<Sparse, String> {
-    let n = uv.len();
-    let init = initial_pair(pairs).ok_or_else(|| {
-        format!(
+    let starts = initial_pairs(pairs);
+    if starts.is_empty() {
+        return Err(format!(
             "none of the {} verified pairs has enough parallax (median triangulation angle ≥ 2°) off a single plane",
             pairs.len()
-        )
-    })?;
+        ));
+    }
+    let placed = |sp: &Sparse| sp.poses.iter().flatten().count();
+    let mut best: Option<Sparse> = None;
+    for init in starts.into_iter().take(STARTS) {
+        let sparse = register_from(init, tracks.clone(), feats, uv, pairs, intr, s, names);
+        let enough = 2 * placed(&sparse) >= uv.len();
+        if best.as_ref().is_none_or(|b| placed(&sparse) > placed(b)) {
+            best = Some(sparse);
+        }
+        if enough {
+            break;
+        }
+    }
+    best.ok_or_else(|| "no starting pair".into())
+}
+
+/// Starting pairs tried, best first, while a start places fewer than half the frames.
+const STARTS: usize = 3;
+
+/// Registers every frame it can from the starting pair `init`.
+#[allow(clippy::too_many_arguments)]
+fn register_from(
+    init: &PairGeometry,
+    tracks: Tracks,
+    feats: &[Features],
+    uv: &[Vec<Vector2<f64>>],
+    pairs: &[PairGeometry],
+    intr: Intrinsics,
+    s: &Settings,
+    names: &[String],
+) -> Sparse {
+    let n = uv.len();
     let (a, b) = init.frames;
     let n_tracks = tracks.tracks.len();
     let mut st = State {
@@ -133,22 +164,27 @@ pub fn register(
     st.reject_outliers();
     st.adjust(20, s.refine_focal);
     st.sparse.tracks = st.tracks;
-    Ok(st.sparse)
+    st.sparse
 }
 
-/// The pair with the most inliers weighted by parallax (full weight from 8°, none under 3°);
-/// failing that, the one with the widest angle over 2°.
-fn initial_pair(pairs: &[PairGeometry]) -> Option<&PairGeometry> {
-    let usable = || pairs.iter().filter(|p| p.relative.is_some());
+/// Candidate starting pairs, best first: by inliers weighted by parallax (full weight from 8°,
+/// none under 3°), then those between 2° and 3° by angle.
+fn initial_pairs(pairs: &[PairGeometry]) -> Vec<&PairGeometry> {
     let score = |p: &PairGeometry| p.inliers.len() as f64 * p.angle_deg.min(8.0) / 8.0;
-    usable()
+    let usable: Vec<&PairGeometry> = pairs.iter().filter(|p| p.relative.is_some()).collect();
+    let mut wide: Vec<&PairGeometry> = usable
+        .iter()
+        .copied()
         .filter(|p| p.angle_deg >= 3.0)
-        .max_by(|x, y| score(x).total_cmp(&score(y)))
-        .or_else(|| {
-            usable()
-                .filter(|p| p.angle_deg >= 2.0)
-                .max_by(|x, y| x.angle_deg.total_cmp(&y.angle_deg))
-        })
+        .collect();
+    wide.sort_by(|x, y| score(y).total_cmp(&score(x)));
+    let mut narrow: Vec<&PairGeometry> = usable
+        .into_iter()
+        .filter(|p| (2.0..3.0).contains(&p.angle_deg))
+        .collect();
+    narrow.sort_by(|x, y| y.angle_deg.total_cmp(&x.angle_deg));
+    wide.extend(narrow);
+    wide
 }
 
 impl State<'_> {
