@@ -162,10 +162,7 @@ pub fn localize(
 
     // Retrieval under each altitude hypothesis (metres per local unit = altitude / height).
     cancel(progress("retrieval", 0.25))?;
-    let raster = Raster {
-        rgb: first.rgb.clone(),
-        mask: first.mask.clone(),
-    };
+    let raster = raster_of(&first);
     let centre = [f64::from(side) / 2.0; 2];
     let tile_m = tiles[0].geo.meters_per_pixel * f64::from(tiles[0].geo.width);
     let queries: Vec<(f64, Vec<Vec<f32>>)> = crate::par::map(o.altitudes_m.len(), |k| {
@@ -275,10 +272,7 @@ pub fn localize(
             let nf = BevFrame::new(&fit.plane, &centroid, &north, ncell, nside, nside)
                 .ok_or("degenerate refined BEV")?;
             let nb = rasterise(&rec.points, &nf);
-            let r = Raster {
-                rgb: nb.rgb.clone(),
-                mask: nb.mask.clone(),
-            };
+            let r = raster_of(&nb);
             let c2 = [f64::from(nside) / 2.0; 2];
             let q = matcher::query_descriptors(&r, c2, f64::from(g.width / k));
             for (i, d) in descriptors.iter().enumerate() {
@@ -332,6 +326,14 @@ fn peak_of(c: &Candidate) -> f32 {
 /// per cell) over the tile's, at least 1.
 fn shrink(bev_cell_m: f64, tile_mpp: f64) -> u32 {
     (bev_cell_m / tile_mpp).round().clamp(1.0, 8.0) as u32
+}
+
+/// The BEV's colours and mask as the matcher's input.
+fn raster_of(b: &Bev) -> Raster {
+    Raster {
+        rgb: b.rgb.clone(),
+        mask: b.mask.clone(),
+    }
 }
 
 fn cancel(go_on: bool) -> Result<(), String> {
@@ -404,11 +406,7 @@ fn align_candidate(
         image::imageops::FilterType::Triangle,
     );
     let alignment = frame.cell.is_finite().then(|| {
-        let bev = rasterise(&rec.points, &frame);
-        let r = Raster {
-            rgb: bev.rgb,
-            mask: bev.mask,
-        };
+        let r = raster_of(&rasterise(&rec.points, &frame));
         matcher::align(&r, &small).map(|a| Alignment {
             scale: a.scale * f64::from(g.width) / f64::from(small.width()),
             t: a.t
