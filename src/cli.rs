@@ -229,10 +229,10 @@ fn synth_cameras(dir: &std::path::Path) -> Option<Vec<crate::reconstruct::Pose>>
         .iter()
         .map(|c| {
             let axes = [vec3(c, "right")?, vec3(c, "down")?, vec3(c, "forward")?];
-            Some(crate::reconstruct::Pose {
-                r: nalgebra::Matrix3::from_columns(&axes),
-                t: vec3(c, "center")?,
-            })
+            Some(crate::reconstruct::Pose::camera_to_world(
+                axes,
+                vec3(c, "center")?,
+            ))
         })
         .collect()
 }

@@ -2,7 +2,7 @@
 //! dense points after a similarity alignment, and the bad-input behaviour.
 #![cfg(not(target_arch = "wasm32"))]
 
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::Vector3;
 use uavloc::camera::Camera;
 use uavloc::metrics::median;
 use uavloc::reconstruct::align::{PoseAccuracy, pose_accuracy};
@@ -41,10 +41,7 @@ fn clip_of(seed: u64, trajectory: Trajectory, hfov_deg: f64) -> (Synthesized, Cl
 /// Camera-to-world pose of a synthetic camera (OpenCV axes).
 fn truth(c: &Camera) -> Pose {
     let v = |a: [f64; 3]| Vector3::from(a);
-    Pose {
-        r: Matrix3::from_columns(&[v(c.right), v(c.down), v(c.forward)]),
-        t: v(c.center),
-    }
+    Pose::camera_to_world([v(c.right), v(c.down), v(c.forward)], v(c.center))
 }
 
 fn run(clip: &Clip) -> Result<Reconstruction, ReconstructError> {

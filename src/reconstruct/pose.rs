@@ -23,6 +23,15 @@ impl Pose {
         Pose { r, t: -(r * c) }
     }
 
+    /// The camera-to-world pose of a camera whose x, y, z axes point along `right`, `down` and
+    /// `forward` (world directions) from `center`.
+    pub fn camera_to_world(axes: [Vector3<f64>; 3], center: Vector3<f64>) -> Pose {
+        Pose {
+            r: Matrix3::from_columns(&axes),
+            t: center,
+        }
+    }
+
     /// A world point in camera coordinates.
     pub fn apply(&self, x: &Vector3<f64>) -> Vector3<f64> {
         self.r * x + self.t
