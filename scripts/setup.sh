@@ -64,7 +64,7 @@ install_browser() {
 
 install_leaflet() {
   command -v npm >/dev/null || need "node and npm" "apt-get install -y nodejs npm"
-  if [ ! -f node_modules/leaflet/dist/leaflet.js ]; then
+  if [ ! -f node_modules/leaflet/dist/leaflet.js ] || [ ! -f node_modules/playwright-core/package.json ]; then
     npm ci --no-audit --no-fund --loglevel=error || need "leaflet from npm" "npm ci"
   fi
   mkdir -p www/vendor/leaflet
@@ -73,4 +73,4 @@ install_leaflet() {
 
 step "install missing tools (wasm32 target, wasm-bindgen-cli, wasm-pack)" install_tools
 step "install Chromium, ChromeDriver, Mesa" install_browser
-step "install Leaflet from npm" install_leaflet
+step "install Leaflet (and playwright-core for the end-to-end test) from npm" install_leaflet

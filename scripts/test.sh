@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# Every test: formatting and lints, the native suite, and the browser suite in headless Chromium
-# on WebGPU (SwiftShader flags in webdriver.json).
+# Every test: formatting and lints, the native suite, the browser suite in headless Chromium on
+# WebGPU (SwiftShader flags in webdriver.json), and the web app end to end (served, driven by
+# playwright-core, screenshot in out/e2e/app.png).
 source "$(dirname "$0")/setup.sh"
 t_all=$SECONDS
 step "cargo fmt --check" cargo fmt --check
@@ -9,4 +10,9 @@ step "cargo test (native)" cargo test
 export WASM_BINDGEN_TEST_TIMEOUT=${WASM_BINDGEN_TEST_TIMEOUT:-600}
 step "wasm-pack test --headless --chrome --release (browser)" \
   wasm-pack test --headless --chrome --release --test 'web_*' -- --nocapture
+step "build the command line" cargo build --bin uavloc
+step "build the wasm package into pkg/" wasm-pack build --release --target web --out-dir pkg
+step "generate the demo scene into out/demo" "$CARGO_TARGET_DIR/debug/uavloc" synth --seed 1 --out out/demo
+step "web app end to end (uavloc serve + headless Chromium)" \
+  node tests/e2e/app.mjs "$CARGO_TARGET_DIR/debug/uavloc" out/demo out/e2e/app.png
 echo "all tests passed in $((SECONDS - t_all)) s"

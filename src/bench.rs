@@ -1,6 +1,11 @@
 //! `uavloc bench`: the benchmark suites. The standard suite is generated here (and cached): 24
-//! synthetic scenes across seeds, trajectory kinds, altitudes and latitudes.
+//! synthetic scenes across seeds, trajectory kinds, altitudes and latitudes; each is
+//! reconstructed once and localized under the method (or every variant of the ablation).
 
+use crate::localize::{LocalizeOptions, Validation, localize};
+use crate::metrics::SceneScore;
+use crate::pipeline;
+use crate::reconstruct::ClassicalEngine;
 use crate::synth::{self, SynthConfig, Trajectory};
 use std::path::{Path, PathBuf};
 
@@ -81,4 +86,102 @@ pub fn prepare(
         out.push(p);
     }
     Ok(out)
+}
+
+/// A localizer variant of the ablation.
+pub struct Variant {
+    pub name: String,
+    pub options: LocalizeOptions,
+}
+
+/// The default method, or the ablation: 0–3 refinement iterations, then no / geometric /
+/// feature validation (each with one refinement).
+pub fn variants(ablation: bool, base: &LocalizeOptions) -> Vec<Variant> {
+    let v = |name: String, f: &dyn Fn(&mut LocalizeOptions)| {
+        let mut options = base.clone();
+        f(&mut options);
+        Variant { name, options }
+    };
+    if !ablation {
+        return vec![v("method".into(), &|_| {})];
+    }
+    let mut out: Vec<Variant> = (0..=3)
+        .map(|r| v(format!("refine {r}"), &|o| o.refine = r))
+        .collect();
+    for val in [Validation::None, Validation::Geometric, Validation::Feature] {
+        out.push(v(format!("validation {val:?}").to_lowercase(), &|o| {
+            o.validation = val
+        }));
+    }
+    out
+}
+
+/// One scene's figures under one variant.
+pub struct SceneRow {
+    pub scene: String,
+    pub variant: usize,
+    pub score: Option<SceneScore>,
+    pub confidence: Option<f64>,
+    pub seconds: f64,
+    pub error: Option<String>,
+}
+
+/// Reconstructs each scene once and localizes it under every variant (descriptors cached under
+/// `descriptor_cache`); `log` sees each row as it comes.
+pub fn run(
+    scenes: &[Prepared],
+    variants: &[Variant],
+    descriptor_cache: &Path,
+    log: &mut dyn FnMut(&SceneRow, &Variant),
+) -> Vec<SceneRow> {
+    let mut rows = Vec::new();
+    for p in scenes {
+        let t = web_time::Instant::now();
+        let prepared = crate::scene::load(&p.dir)
+            .map_err(|e| e.to_string())
+            .and_then(|s| {
+                let clip = s.clip()?;
+                let (tiles, _) = crate::gallery::load(&s)?;
+                let (descriptors, _) = crate::gallery::descriptors(&tiles, descriptor_cache);
+                let rec = ClassicalEngine::default()
+                    .run(&clip, &mut |_, _| true)
+                    .map_err(|e| e.to_string())?;
+                Ok((s, tiles, descriptors, rec))
+            });
+        let rec_s = t.elapsed().as_secs_f64();
+        for (k, v) in variants.iter().enumerate() {
+            let t = web_time::Instant::now();
+            let row = match &prepared {
+                Err(e) => SceneRow {
+                    scene: p.name.clone(),
+                    variant: k,
+                    score: None,
+                    confidence: None,
+                    seconds: rec_s,
+                    error: Some(e.clone()),
+                },
+                Ok((s, tiles, descriptors, rec)) => {
+                    let loc = localize(rec, tiles, descriptors, &v.options, &mut |_, _| true);
+                    let r = pipeline::result(
+                        &s.scene,
+                        rec,
+                        loc.as_ref().map_err(String::as_str),
+                        tiles,
+                        &[],
+                    );
+                    SceneRow {
+                        scene: p.name.clone(),
+                        variant: k,
+                        score: crate::metrics::score(&s.scene, &s.footprints, &r, "result").ok(),
+                        confidence: loc.as_ref().ok().map(|l| l.confidence),
+                        seconds: rec_s + t.elapsed().as_secs_f64(),
+                        error: loc.err(),
+                    }
+                }
+            };
+            log(&row, v);
+            rows.push(row);
+        }
+    }
+    rows
 }

@@ -1,7 +1,7 @@
 //! The `uavloc` command line (native only).
 
 use crate::localize::{LocalizeOptions, Validation};
-use crate::reconstruct::{ClassicalEngine, Clip, export};
+use crate::reconstruct::{AnyEngine, ClassicalEngine, export};
 use crate::synth::{self, SynthConfig, Trajectory};
 use crate::{gallery, pipeline};
 use crate::{gpu, metrics, result::LocResult, scene};
@@ -91,8 +91,8 @@ enum Command {
     },
     /// Localize a scene's clip: reconstruct it, draw the BEV, retrieve and align the top-K
     /// gallery candidates, validate them and give every frame's position and heading. Writes
-    /// OUT/result.json (uavloc-result/1), OUT/trajectory.geojson, OUT/bev.png and
-    /// OUT/candidates.jpg; prints per-stage timings (and the metrics when the scene has ground
+    /// OUT/result.json (uavloc-result/1), OUT/trajectory.geojson, OUT/trajectory.csv,
+    /// OUT/bev.png and OUT/candidates.jpg; prints per-stage timings (and the metrics when the scene has ground
     /// truth).
     Localize {
         /// Scene folder or scene.json.
@@ -112,6 +112,12 @@ enum Command {
         /// Ignore the scene's field of view and estimate the focal length.
         #[arg(long)]
         no_fov: bool,
+        /// VGGT weights (model.safetensors or model.pt) for --engine vggt.
+        #[arg(long)]
+        weights: Option<PathBuf>,
+        /// VGGT config.json (the vggt-tiny fixture's schema); default: VGGT-1B.
+        #[arg(long)]
+        vggt_config: Option<PathBuf>,
     },
     /// Reconstruct a scene's clip (camera poses and a dense coloured point cloud) and write
     /// OUT/points.ply and OUT/cameras.json; prints per-stage timings and the frames it could not
@@ -149,6 +155,13 @@ enum Command {
         /// Frames per clip for the real suites.
         #[arg(long, default_value_t = 16)]
         clip: usize,
+        /// Run the ablation: 0–3 refinement iterations and no / geometric / feature validation
+        /// (each scene reconstructed once).
+        #[arg(long)]
+        ablation: bool,
+        /// Only the first N scenes of the suite.
+        #[arg(long)]
+        limit: Option<usize>,
     },
     /// Run a small burn computation on a compute backend, check its numbers and print the
     /// adapter it ran on.
@@ -156,6 +169,40 @@ enum Command {
         /// wgpu (a GPU, or Mesa's llvmpipe), or the CPU backend (flex; `ndarray` names it too).
         #[arg(long, value_enum, default_value_t = Backend::Wgpu)]
         backend: Backend,
+    },
+    /// Run VGGT on frames: any config in the vggt-tiny fixture's config.json schema, weights as
+    /// safetensors or model.pt, `images` [S,3,H,W] in [0,1] (H, W multiples of the patch size).
+    /// Writes pose_enc, depth, depth_conf, world_points, world_points_conf, extrinsic and
+    /// intrinsic (and, with --satellites, sat_pose_enc, sat_world_points, sat_world_points_conf).
+    Vggt {
+        #[arg(long)]
+        config: PathBuf,
+        #[arg(long)]
+        weights: PathBuf,
+        #[arg(long)]
+        images: PathBuf,
+        /// Satellite candidates `images` [K,3,H',W'] for the satellite-wise path.
+        #[arg(long)]
+        satellites: Option<PathBuf>,
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long, value_enum, default_value_t = Backend::Flex)]
+        backend: Backend,
+    },
+    /// Serve the web app (index.html, www/, pkg/) and a scene folder under /scene/ on loopback;
+    /// open the printed URL. The demo button runs the scene's scene-xyz.json.
+    Serve {
+        #[arg(long, default_value_t = 8080)]
+        port: u16,
+        /// Scene folder served under /scene/ (default: out/demo when it exists).
+        #[arg(long)]
+        scene: Option<PathBuf>,
+        /// The folder holding index.html, www/ and pkg/.
+        #[arg(long, default_value = ".")]
+        app: PathBuf,
+        /// Address to listen on (0.0.0.0 exposes the app to the network).
+        #[arg(long, default_value = "127.0.0.1")]
+        host: String,
     },
 }
 
@@ -179,7 +226,7 @@ enum Backend {
     Ndarray,
 }
 
-/// result.json, trajectory.geojson, bev.png and candidates.jpg of a run.
+/// result.json, trajectory.geojson, trajectory.csv, bev.png and candidates.jpg of a run.
 fn write_outputs(out: &std::path::Path, run: &pipeline::SceneRun) -> Result<()> {
     std::fs::create_dir_all(out).with_context(|| out.display().to_string())?;
     let write = |name: &str, bytes: &[u8]| {
@@ -191,6 +238,7 @@ fn write_outputs(out: &std::path::Path, run: &pipeline::SceneRun) -> Result<()> 
         "trajectory.geojson",
         serde_json::to_string_pretty(&pipeline::geojson(&run.result))?.as_bytes(),
     )?;
+    write("trajectory.csv", pipeline::csv(&run.result).as_bytes())?;
     if let Ok(l) = &run.localization {
         let p = out.join("bev.png");
         l.bev
@@ -213,9 +261,8 @@ fn write_outputs(out: &std::path::Path, run: &pipeline::SceneRun) -> Result<()> 
 }
 
 /// The exact camera-to-world poses of a synthetic scene (its synth.json), if there is one.
-fn synth_cameras(dir: &std::path::Path) -> Option<Vec<crate::reconstruct::Pose>> {
-    let v: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("synth.json")).ok()?).ok()?;
+fn synth_cameras(s: &scene::LoadedScene) -> Option<Vec<crate::reconstruct::Pose>> {
+    let v: serde_json::Value = serde_json::from_slice(&s.files.read("synth.json").ok()?).ok()?;
     let vec3 = |c: &serde_json::Value, k: &str| -> Option<nalgebra::Vector3<f64>> {
         let a = c.get(k)?.as_array()?;
         Some(nalgebra::Vector3::new(
@@ -237,19 +284,27 @@ fn synth_cameras(dir: &std::path::Path) -> Option<Vec<crate::reconstruct::Pose>>
         .collect()
 }
 
-/// Decodes a loaded scene's frames into a clip.
-fn load_clip(s: &scene::LoadedScene) -> Result<Clip> {
-    let mut frames = Vec::new();
-    for f in &s.scene.frames {
-        let path = s.path(&f.image);
-        let img = image::open(&path).with_context(|| path.display().to_string())?;
-        frames.push(img.to_rgb8());
+/// Loads VGGT from a weights file with a config file (or VGGT-1B's).
+fn load_vggt(
+    config: Option<&PathBuf>,
+    weights: &PathBuf,
+    device: burn::tensor::Device,
+) -> Result<crate::reconstruct::VggtEngine> {
+    use crate::vggt::{Vggt, VggtConfig};
+    let cfg = match config {
+        Some(p) => {
+            let text = std::fs::read_to_string(p).with_context(|| p.display().to_string())?;
+            VggtConfig::from_json(&text).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?
+        }
+        None => VggtConfig::vggt_1b(),
+    };
+    let bytes = std::fs::read(weights).with_context(|| weights.display().to_string())?;
+    let (model, warnings) = Vggt::from_bytes(&cfg, &bytes, &device)
+        .map_err(|e| anyhow::anyhow!("{}: {e}", weights.display()))?;
+    for w in warnings {
+        eprintln!("warning: {w}");
     }
-    Ok(Clip {
-        frames,
-        names: s.scene.frames.iter().map(|f| f.image.clone()).collect(),
-        hfov_deg: s.scene.camera.as_ref().and_then(|c| c.hfov_deg),
-    })
+    Ok(crate::reconstruct::VggtEngine::new(model, device))
 }
 
 /// Runs the command line; errors are printed as one line each.
@@ -371,15 +426,25 @@ fn run(cli: Cli) -> Result<()> {
             refine,
             validation,
             no_fov,
+            weights,
+            vggt_config,
         } => {
-            if matches!(engine, Engine::Vggt) {
-                bail!("--engine vggt: the VGGT engine is not built yet (issue 6); use classical");
-            }
+            let engine = match engine {
+                Engine::Classical => AnyEngine::Classical(ClassicalEngine::default()),
+                Engine::Vggt => {
+                    let Some(w) = weights else {
+                        bail!(
+                            "--engine vggt needs --weights FILE (facebook/VGGT-1B model.safetensors or model.pt)"
+                        );
+                    };
+                    AnyEngine::Vggt(Box::new(load_vggt(vggt_config.as_ref(), &w, gpu::cpu())?))
+                }
+            };
             if refine > 3 {
                 bail!("--refine {refine}: at most 3 iterations");
             }
             let s = scene::load(&scene)?;
-            let mut clip = load_clip(&s)?;
+            let mut clip = s.clip().map_err(anyhow::Error::msg)?;
             if no_fov {
                 clip.hfov_deg = None;
             }
@@ -392,6 +457,7 @@ fn run(cli: Cli) -> Result<()> {
             let run = pipeline::run_scene(
                 &s,
                 &clip,
+                &engine,
                 &opts,
                 &gallery::default_cache(),
                 &mut |stage, share| {
@@ -411,8 +477,32 @@ fn run(cli: Cli) -> Result<()> {
             for w in &run.warnings {
                 println!("warning: {w}");
             }
-            if let Err(e) = &run.localization {
-                println!("not localized: {e}");
+            match &run.localization {
+                Err(e) => println!("not localized: {e}"),
+                Ok(l) => {
+                    println!(
+                        "  rank tile                 retrieval  peak  geometric feature  score"
+                    );
+                    for (k, c) in l.candidates.iter().enumerate() {
+                        println!(
+                            "  {:>4} {:<20} {:>9.3} {:>5.2} {:>9.3} {:>7.3} {:>6.3}{}",
+                            k + 1,
+                            run.tiles[c.tile].id,
+                            c.retrieval,
+                            c.alignment.map_or(f32::NAN, |a| a.peak),
+                            c.geometric,
+                            c.feature,
+                            c.score,
+                            if l.chosen == Some(k) { "  chosen" } else { "" }
+                        );
+                    }
+                    println!(
+                        "  confidence {:.2} (agreement of the other covering tiles: {})",
+                        l.confidence,
+                        l.agreement
+                            .map_or("none cover it".into(), |a| format!("{a:.2}"))
+                    );
+                }
             }
             if s.scene.ground_truth.is_some() {
                 let m = metrics::aggregate(&[metrics::score(
@@ -427,7 +517,7 @@ fn run(cli: Cli) -> Result<()> {
         }
         Command::Reconstruct { scene, out, no_fov } => {
             let s = scene::load(&scene)?;
-            let mut clip = load_clip(&s)?;
+            let mut clip = s.clip().map_err(anyhow::Error::msg)?;
             if no_fov {
                 clip.hfov_deg = None;
             }
@@ -461,7 +551,7 @@ fn run(cli: Cli) -> Result<()> {
             for w in &r.warnings {
                 println!("warning: {w}");
             }
-            if let Some(truth) = synth_cameras(&s.dir) {
+            if let Some(truth) = synth_cameras(&s) {
                 let est: Vec<_> = r.frames.iter().map(|f| f.camera_to_world).collect();
                 if let Some(a) = crate::reconstruct::align::pose_accuracy(&est, &truth) {
                     println!(
@@ -486,8 +576,14 @@ fn run(cli: Cli) -> Result<()> {
             data,
             height,
             clip,
+            ablation,
+            limit,
         } => {
+            if matches!(engine, Engine::Vggt) {
+                bail!("--engine vggt: bench runs the classical engine");
+            }
             let started = web_time::Instant::now();
+            let mut summary = serde_json::Value::Null;
             let scenes: Vec<serde_json::Value> = match suite {
                 Suite::Standard => {
                     let cfgs = crate::bench::standard_suite();
@@ -496,7 +592,71 @@ fn run(cli: Cli) -> Result<()> {
                         let how = if p.cached { "cached" } else { "generated" };
                         println!("  {:<28} {how} in {:.2} s", p.name, p.seconds);
                     };
-                    crate::bench::prepare(&cache, &cfgs, &mut log)?
+                    let cfgs = &cfgs[..limit.unwrap_or(cfgs.len()).min(cfgs.len())];
+                    let prepared = crate::bench::prepare(&cache, cfgs, &mut log)?;
+                    let variants = crate::bench::variants(ablation, &LocalizeOptions::default());
+                    println!(
+                        "scene                         variant               R@1   GPE med   HE med  MSR@10  conf   time"
+                    );
+                    let rows = crate::bench::run(
+                        &prepared,
+                        &variants,
+                        &gallery::default_cache(),
+                        &mut |r, v| {
+                            let m = r
+                                .score
+                                .as_ref()
+                                .map(|s| metrics::aggregate(std::slice::from_ref(s)));
+                            let f = |k: &str, sub: &str| {
+                                m.as_ref()
+                                    .and_then(|m| m[k][sub].as_f64())
+                                    .map_or("—".into(), |x| format!("{x:.2}"))
+                            };
+                            println!(
+                                "  {:<28}{:<20}{:>5} {:>9} {:>8} {:>7} {:>5} {:>6.1} s{}",
+                                r.scene,
+                                v.name,
+                                m.as_ref().map_or("—".into(), |m| m["r@1"].to_string()),
+                                f("gpe_m", "median"),
+                                f("he_deg", "median"),
+                                f("msr", "10"),
+                                r.confidence.map_or("—".into(), |c| format!("{c:.2}")),
+                                r.seconds,
+                                r.error
+                                    .as_ref()
+                                    .map_or(String::new(), |e| format!("  ({e})")),
+                            );
+                        },
+                    );
+                    let mut table = Vec::new();
+                    for (k, v) in variants.iter().enumerate() {
+                        for (kind, pick) in
+                            [("all", ""), ("orbits", "orbit"), ("flyovers", "flyover")]
+                        {
+                            let scores: Vec<_> = rows
+                                .iter()
+                                .filter(|r| r.variant == k && r.scene.contains(pick))
+                                .filter_map(|r| r.score.clone())
+                                .collect();
+                            let n = rows
+                                .iter()
+                                .filter(|r| r.variant == k && r.scene.contains(pick))
+                                .count();
+                            if n == 0 {
+                                continue;
+                            }
+                            let m = metrics::aggregate(&scores);
+                            println!(
+                                "\n{} — {kind} ({} of {n} scenes scored)",
+                                v.name,
+                                scores.len()
+                            );
+                            print!("{}", metrics::table(&m));
+                            table.push(serde_json::json!({"variant": v.name, "scenes": kind, "scored": scores.len(), "of": n, "metrics": m}));
+                        }
+                    }
+                    summary = serde_json::json!(table);
+                    prepared
                         .into_iter()
                         .map(|p| serde_json::json!({"name": p.name, "dir": p.dir, "seconds": p.seconds, "cached": p.cached}))
                         .collect()
@@ -515,24 +675,100 @@ fn run(cli: Cli) -> Result<()> {
                         set.queries.len(),
                         set.gallery.len()
                     );
+                    println!(
+                        "  (no GPS or tile geography in this dataset: the clips are listed, not localized)"
+                    );
                     set.queries
                         .iter()
                         .map(|q| serde_json::json!({"id": q.id, "frames": q.frames.len()}))
                         .collect()
                 }
             };
-            let note =
-                "the localizer (issue 5) is not built yet: no metrics; the suite is prepared";
-            println!("engine {engine:?}: {note}");
             std::fs::create_dir_all(&out).with_context(|| out.display().to_string())?;
             let report = serde_json::json!({
                 "suite": format!("{suite:?}").to_lowercase(), "engine": format!("{engine:?}").to_lowercase(),
-                "scenes": scenes, "metrics": null, "note": note, "seconds": started.elapsed().as_secs_f64(),
+                "scenes": scenes, "metrics": summary, "seconds": started.elapsed().as_secs_f64(),
             });
             let path = out.join("bench.json");
             std::fs::write(&path, serde_json::to_string_pretty(&report)?)
                 .with_context(|| path.display().to_string())?;
             println!("wrote {}", path.display());
+        }
+        Command::Vggt {
+            config,
+            weights,
+            images,
+            satellites,
+            out,
+            backend,
+        } => {
+            use crate::vggt::{Vggt, VggtConfig, io};
+            let read = |p: &PathBuf| std::fs::read(p).with_context(|| p.display().to_string());
+            let label =
+                |p: &PathBuf, e: crate::vggt::VggtError| anyhow::anyhow!("{}: {e}", p.display());
+            let (device, name) = match backend {
+                Backend::Wgpu => {
+                    let w =
+                        gpu::wgpu_native().map_err(|e| anyhow::anyhow!("no wgpu adapter: {e}"))?;
+                    (w.device, w.adapter)
+                }
+                Backend::Flex | Backend::Ndarray => (gpu::cpu(), "CPU (flex)".to_string()),
+            };
+            let text =
+                String::from_utf8(read(&config)?).with_context(|| config.display().to_string())?;
+            let cfg = VggtConfig::from_json(&text).map_err(|e| label(&config, e))?;
+            let t = web_time::Instant::now();
+            let (model, warnings) = Vggt::from_bytes(&cfg, &read(&weights)?, &device)
+                .map_err(|e| label(&weights, e))?;
+            for w in warnings {
+                println!("warning: {w}");
+            }
+            let load_s = t.elapsed().as_secs_f64();
+            let imgs = io::read_images(&read(&images)?, &images.display().to_string(), &device)?;
+            let sats = match &satellites {
+                Some(p) => Some(io::read_images(
+                    &read(p)?,
+                    &p.display().to_string(),
+                    &device,
+                )?),
+                None => None,
+            };
+            let t = web_time::Instant::now();
+            let tensors = io::run(&model, imgs, sats)?;
+            let run_s = t.elapsed().as_secs_f64();
+            std::fs::write(&out, io::write(&tensors)?)
+                .with_context(|| out.display().to_string())?;
+            for (n, s, _) in &tensors {
+                println!("  {n:<24} {s:?}");
+            }
+            println!(
+                "VGGT on {name}: weights loaded in {load_s:.2} s, forward in {run_s:.2} s; wrote {}",
+                out.display()
+            );
+        }
+        Command::Serve {
+            port,
+            scene,
+            app,
+            host,
+        } => {
+            let scene = scene.or_else(|| {
+                let d = PathBuf::from("out/demo");
+                d.is_dir().then_some(d)
+            });
+            if let Some(d) = &scene {
+                anyhow::ensure!(d.is_dir(), "--scene {}: not a folder", d.display());
+            }
+            crate::serve::serve(&app, scene.as_deref(), &host, port, |url| match &scene {
+                Some(d) => println!(
+                    "uavloc web app at {url} (scene {} under /scene/)",
+                    d.display()
+                ),
+                None => println!(
+                    "uavloc web app at {url} (no scene folder: the demo button will say so)"
+                ),
+            })
+            .map_err(anyhow::Error::msg)?;
         }
         Command::Device { backend } => {
             let (device, name) = match backend {

@@ -1,9 +1,10 @@
-//! The gallery as images with geography, natively: a scene's tiles or XYZ candidates, and their
+//! The gallery as images with geography: a scene's tiles or XYZ candidates; natively, their
 //! descriptors cached on disk by content.
 
+use crate::localize::GalleryTile;
 use crate::localize::absolute::TileGeo;
-use crate::localize::{GalleryTile, describe_gallery};
 use crate::scene::{Gallery, LoadedScene, xyz};
+#[cfg(not(target_arch = "wasm32"))]
 use std::path::{Path, PathBuf};
 
 /// Decodes every candidate of a loaded scene; problems with single candidates are warnings.
@@ -13,26 +14,19 @@ pub fn load(s: &LoadedScene) -> Result<(Vec<GalleryTile>, Vec<String>), String> 
     match &s.scene.gallery {
         Gallery::Tiles { tiles: list } => {
             for (t, fp) in list.iter().zip(&s.footprints) {
-                let path = s.path(&t.image);
-                match image::open(&path) {
-                    Ok(img) => tiles.push(GalleryTile {
+                match s.image(&t.image) {
+                    Ok(image) => tiles.push(GalleryTile {
                         id: t.id.clone(),
-                        image: img.to_rgb8(),
+                        image,
                         geo: geo(fp),
                     }),
-                    Err(e) => warnings.push(format!("{}: {e}", path.display())),
+                    Err(e) => warnings.push(e),
                 }
             }
         }
         Gallery::Xyz(src) => {
-            let m = if src.url.contains("://") {
-                return Err(format!(
-                    "gallery.url {:?}: fetching http(s) tiles natively is not supported yet; use a local folder",
-                    src.url
-                ));
-            } else {
-                xyz::mosaic(src, &xyz::LocalFolder::new(&s.dir, src)).map_err(|e| e.to_string())?
-            };
+            let tiles_of = xyz::SceneTiles::new(s.files.as_ref(), src);
+            let m = xyz::mosaic(src, &tiles_of).map_err(|e| format!("gallery.{e}"))?;
             warnings.extend(m.failed.iter().cloned());
             for fp in &s.footprints {
                 if let Some(img) = xyz::cut(&m, src, &fp.id) {
@@ -70,9 +64,11 @@ fn geo(fp: &crate::scene::Footprint) -> TileGeo {
     }
 }
 
+#[cfg(not(target_arch = "wasm32"))]
 /// Bump when the descriptor changes.
 const DESCRIPTOR_VERSION: &str = "uavloc-descriptor-1";
 
+#[cfg(not(target_arch = "wasm32"))]
 /// 64-bit FNV-1a.
 fn fnv(h: u64, bytes: &[u8]) -> u64 {
     bytes
@@ -80,6 +76,7 @@ fn fnv(h: u64, bytes: &[u8]) -> u64 {
         .fold(h, |h, &b| (h ^ u64::from(b)).wrapping_mul(0x100_0000_01b3))
 }
 
+#[cfg(not(target_arch = "wasm32"))]
 /// The descriptors of `tiles`, read from `cache_dir` when the same images were described before
 /// (keyed by their pixels), computed and written there otherwise. Returns whether it was cached.
 pub fn descriptors(tiles: &[GalleryTile], cache_dir: &Path) -> (Vec<Vec<f32>>, bool) {
@@ -95,7 +92,7 @@ pub fn descriptors(tiles: &[GalleryTile], cache_dir: &Path) -> (Vec<Vec<f32>>, b
     {
         return (d, true);
     }
-    let d = describe_gallery(tiles);
+    let d = crate::localize::describe_gallery(tiles);
     let mut bytes = Vec::new();
     for v in &d {
         bytes.extend_from_slice(&(v.len() as u32).to_le_bytes());
@@ -108,6 +105,7 @@ pub fn descriptors(tiles: &[GalleryTile], cache_dir: &Path) -> (Vec<Vec<f32>>, b
     (d, false)
 }
 
+#[cfg(not(target_arch = "wasm32"))]
 fn decode(b: &[u8], n: usize) -> Option<Vec<Vec<f32>>> {
     let mut out = Vec::with_capacity(n);
     let mut at = 0;
@@ -125,6 +123,7 @@ fn decode(b: &[u8], n: usize) -> Option<Vec<Vec<f32>>> {
     (at == b.len()).then_some(out)
 }
 
+#[cfg(not(target_arch = "wasm32"))]
 /// The default descriptor cache folder: `$XDG_CACHE_HOME/uavloc/descriptors` or
 /// `~/.cache/uavloc/descriptors`.
 pub fn default_cache() -> PathBuf {

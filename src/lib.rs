@@ -13,7 +13,6 @@ pub mod camera;
 #[cfg(not(target_arch = "wasm32"))]
 pub mod datasets;
 pub mod format;
-#[cfg(not(target_arch = "wasm32"))]
 pub mod gallery;
 pub mod geo;
 pub mod gpu;
@@ -25,8 +24,11 @@ pub mod reconstruct;
 pub mod result;
 pub mod retrieve;
 pub mod scene;
+#[cfg(not(target_arch = "wasm32"))]
+pub mod serve;
 pub mod sheet;
 pub mod synth;
+pub mod vggt;
 
 #[cfg(not(target_arch = "wasm32"))]
 pub mod cli;

@@ -2,7 +2,7 @@
 //! in the result format, with the trajectory as GeoJSON.
 
 use crate::localize::{GalleryTile, Localization};
-use crate::reconstruct::Reconstruction;
+use crate::reconstruct::{AnyEngine, Reconstruction};
 use crate::result::{FramePose, LocResult, RESULT_FORMAT, Ranked};
 use crate::scene::Scene;
 
@@ -14,16 +14,7 @@ pub fn result(
     tiles: &[GalleryTile],
     timings_ms: &[(&str, f64)],
 ) -> LocResult {
-    let retrieval = loc.map_or(Vec::new(), |l| {
-        l.ranking
-            .iter()
-            .take(10.max(l.candidates.len()))
-            .map(|&(i, s)| Ranked {
-                tile_id: tiles[i].id.clone(),
-                score: f64::from(s),
-            })
-            .collect()
-    });
+    let retrieval = loc.map_or(Vec::new(), |l| ranked(l, tiles));
     let frames = scene
         .frames
         .iter()
@@ -88,8 +79,56 @@ pub fn geojson(r: &LocResult) -> serde_json::Value {
     serde_json::json!({"type": "FeatureCollection", "features": features})
 }
 
-/// Everything a native run on a scene folder produced.
-#[cfg(not(target_arch = "wasm32"))]
+/// The answer's ranking: the top-K candidates by their validation score (the chosen one first),
+/// then the rest of the gallery by retrieval similarity, at least 10 entries (or all tiles).
+fn ranked(l: &Localization, tiles: &[GalleryTile]) -> Vec<Ranked> {
+    let mut top: Vec<&crate::localize::Candidate> = l.candidates.iter().collect();
+    top.sort_by(|a, b| b.score.total_cmp(&a.score));
+    if let Some(c) = l.chosen.map(|k| &l.candidates[k]) {
+        top.retain(|t| t.tile != c.tile);
+        top.insert(0, c);
+    }
+    let mut out: Vec<Ranked> = top
+        .iter()
+        .map(|c| Ranked {
+            tile_id: tiles[c.tile].id.clone(),
+            score: c.score,
+        })
+        .collect();
+    let rest = l
+        .ranking
+        .iter()
+        .filter(|(i, _)| !l.candidates.iter().any(|c| c.tile == *i));
+    for &(i, s) in rest.take(10usize.saturating_sub(out.len())) {
+        out.push(Ranked {
+            tile_id: tiles[i].id.clone(),
+            score: f64::from(s),
+        });
+    }
+    out
+}
+
+/// The trajectory as CSV, one row per frame: `frame,image,lat,lon,heading_deg,confidence,error`
+/// (empty cells where a frame was not localized; text fields quoted).
+pub fn csv(r: &LocResult) -> String {
+    let quote = |t: &str| format!("\"{}\"", t.replace('"', "\"\""));
+    let num = |v: Option<f64>, digits: usize| v.map_or(String::new(), |v| format!("{v:.digits$}"));
+    let mut out = String::from("frame,image,lat,lon,heading_deg,confidence,error\n");
+    for (i, f) in r.frames.iter().enumerate() {
+        out += &format!(
+            "{i},{},{},{},{},{},{}\n",
+            quote(&f.image),
+            num(f.lat, 8),
+            num(f.lon, 8),
+            num(f.heading_deg, 2),
+            num(f.confidence, 3),
+            f.error.as_deref().map_or(String::new(), quote),
+        );
+    }
+    out
+}
+
+/// Everything a run on a scene produced.
 pub struct SceneRun {
     pub result: LocResult,
     pub reconstruction: Reconstruction,
@@ -98,22 +137,64 @@ pub struct SceneRun {
     pub warnings: Vec<String>,
 }
 
-/// Reconstructs and localizes a loaded scene natively (descriptors cached under `cache`).
+/// Reconstructs and localizes a loaded scene natively with `engine`, the gallery's descriptors
+/// cached under `cache`.
 #[cfg(not(target_arch = "wasm32"))]
 pub fn run_scene(
     s: &crate::scene::LoadedScene,
     clip: &crate::reconstruct::Clip,
+    engine: &AnyEngine,
     opts: &crate::localize::LocalizeOptions,
     cache: &std::path::Path,
     progress: &mut dyn FnMut(&str, f64) -> bool,
 ) -> Result<SceneRun, String> {
     let t = web_time::Instant::now();
-    let (tiles, mut warnings) = crate::gallery::load(s)?;
+    let (tiles, warnings) = crate::gallery::load(s)?;
     let (descriptors, cached) = crate::gallery::descriptors(&tiles, cache);
-    let gallery_ms = t.elapsed().as_secs_f64() * 1e3;
+    let gallery = Gallery {
+        tiles,
+        descriptors,
+        stage: (
+            if cached {
+                "gallery (cached)"
+            } else {
+                "gallery"
+            },
+            t.elapsed().as_secs_f64() * 1e3,
+        ),
+        warnings,
+    };
+    pollster::block_on(run(s, clip, engine, gallery, opts, progress))
+}
+
+/// A gallery ready to search: decoded tiles, their descriptors, how long that took and what
+/// went wrong with single tiles.
+pub struct Gallery {
+    pub tiles: Vec<GalleryTile>,
+    pub descriptors: Vec<Vec<f32>>,
+    pub stage: (&'static str, f64),
+    pub warnings: Vec<String>,
+}
+
+/// Reconstructs the clip with `engine` and localizes it against the gallery.
+pub async fn run(
+    s: &crate::scene::LoadedScene,
+    clip: &crate::reconstruct::Clip,
+    engine: &AnyEngine,
+    gallery: Gallery,
+    opts: &crate::localize::LocalizeOptions,
+    progress: &mut dyn FnMut(&str, f64) -> bool,
+) -> Result<SceneRun, String> {
+    let Gallery {
+        tiles,
+        descriptors,
+        stage,
+        mut warnings,
+    } = gallery;
     let t = web_time::Instant::now();
-    let rec = crate::reconstruct::ClassicalEngine::default()
-        .run(clip, &mut |stage, share| progress(stage, 0.6 * share))
+    let rec = engine
+        .reconstruct(clip, &mut |stage, share| progress(stage, 0.6 * share))
+        .await
         .map_err(|e| e.to_string())?;
     let reconstruct_ms = t.elapsed().as_secs_f64() * 1e3;
     let t = web_time::Instant::now();
@@ -121,17 +202,7 @@ pub fn run_scene(
         progress(stage, 0.6 + 0.4 * share)
     });
     let localize_ms = t.elapsed().as_secs_f64() * 1e3;
-    let mut timings: Vec<(&str, f64)> = vec![
-        (
-            if cached {
-                "gallery (cached)"
-            } else {
-                "gallery"
-            },
-            gallery_ms,
-        ),
-        ("reconstruct", reconstruct_ms),
-    ];
+    let mut timings: Vec<(&str, f64)> = vec![stage, ("reconstruct", reconstruct_ms)];
     timings.extend(rec.timings_ms.iter().map(|(k, v)| (*k, *v)));
     if let Ok(l) = &loc {
         timings.extend(l.timings_ms.iter().map(|(k, v)| (*k, *v)));

@@ -5,7 +5,7 @@
 use std::path::Path;
 use uavloc::localize::LocalizeOptions;
 use uavloc::pipeline::{SceneRun, run_scene};
-use uavloc::reconstruct::Clip;
+use uavloc::reconstruct::{AnyEngine, ClassicalEngine};
 use uavloc::scene;
 use uavloc::synth::{self, SynthConfig, Trajectory};
 use uavloc::{metrics, result::LocResult};
@@ -21,23 +21,11 @@ fn generate(seed: u64, trajectory: Trajectory, dir: &Path) -> scene::LoadedScene
     scene::load(dir).unwrap()
 }
 
-fn clip(s: &scene::LoadedScene) -> Clip {
-    Clip {
-        frames: s
-            .scene
-            .frames
-            .iter()
-            .map(|f| image::open(s.path(&f.image)).unwrap().to_rgb8())
-            .collect(),
-        names: s.scene.frames.iter().map(|f| f.image.clone()).collect(),
-        hfov_deg: s.scene.camera.as_ref().and_then(|c| c.hfov_deg),
-    }
-}
-
 fn run(s: &scene::LoadedScene, cache: &Path) -> SceneRun {
     run_scene(
         s,
-        &clip(s),
+        &s.clip().unwrap(),
+        &AnyEngine::Classical(ClassicalEngine::default()),
         &LocalizeOptions::default(),
         cache,
         &mut |_, _| true,

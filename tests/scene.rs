@@ -215,7 +215,11 @@ fn xyz_galleries_are_cut_as_the_spec_says() {
     assert_eq!(c[1].id, format!("z18_{}_{y0}", x0 + 128));
     let want_mpp = uavloc::geo::mercator_mpp(c[0].center.lat, 18).unwrap();
     assert!((c[0].meters_per_pixel - want_mpp).abs() < 1e-12);
-    let m = xyz::mosaic(&src, &xyz::LocalFolder::new(dir.path(), &src)).unwrap();
+    let m = xyz::mosaic(
+        &src,
+        &xyz::SceneTiles::new(&scene::Folder(dir.path().into()), &src),
+    )
+    .unwrap();
     assert!(m.failed.is_empty(), "{:?}", m.failed);
     let crop = xyz::cut(&m, &src, &c[3].id).unwrap();
     assert_eq!(crop.dimensions(), (256, 256));
@@ -234,11 +238,18 @@ fn xyz_missing_tiles_are_reported_and_the_rest_kept() {
         .path()
         .join(format!("tiles/18/{}/{}.png", x0 / 256 + 1, y0 / 256));
     std::fs::remove_file(&gone).unwrap();
-    let m = xyz::mosaic(&src, &xyz::LocalFolder::new(dir.path(), &src)).unwrap();
+    let m = xyz::mosaic(
+        &src,
+        &xyz::SceneTiles::new(&scene::Folder(dir.path().into()), &src),
+    )
+    .unwrap();
     assert_eq!(m.failed.len(), 1);
     assert!(m.failed[0].starts_with("tile 18/"), "{:?}", m.failed);
     std::fs::remove_dir_all(dir.path().join("tiles")).unwrap();
-    let e = xyz::mosaic(&src, &xyz::LocalFolder::new(dir.path(), &src));
+    let e = xyz::mosaic(
+        &src,
+        &xyz::SceneTiles::new(&scene::Folder(dir.path().into()), &src),
+    );
     assert!(
         e.unwrap_err()
             .to_string()

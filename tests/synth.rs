@@ -208,7 +208,11 @@ fn the_xyz_pyramid_serves_the_same_site() {
     let Gallery::Xyz(src) = &loaded.scene.gallery else {
         panic!("xyz gallery")
     };
-    let m = xyz::mosaic(src, &xyz::LocalFolder::new(dir.path(), src)).unwrap();
+    let m = xyz::mosaic(
+        src,
+        &xyz::SceneTiles::new(&scene::Folder(dir.path().into()), src),
+    )
+    .unwrap();
     assert!(m.failed.is_empty(), "{:?}", m.failed);
     let gt = loaded.scene.ground_truth.as_ref().unwrap();
     let crop = xyz::cut(&m, src, &gt.tile_id).unwrap();

@@ -1,16 +1,340 @@
-// The app page: for now it starts the wasm module and checks WebGPU with burn.
-import init, { version, webgpuSelfTest } from "../pkg/uavloc.js";
+// The app page: loads a clip (demo, video, images, scene folder or zip), runs the pipeline in a
+// Web Worker (www/worker.js) and shows the results on the Leaflet map drawn by the wasm module.
+// User-provided text only reaches the page through textContent.
+import init, { version, parseScene, initMap, mapBounds, showResults, unzipScene } from "../pkg/uavloc.js";
+import { sampleVideo, imageScene, LIMITS } from "./clip.js";
 
-const device = document.getElementById("device");
+const $ = (id) => document.getElementById(id);
+const DEMO_BASE = "scene/";
 
-async function main() {
-  await init();
+// The clip being worked on: {sceneJson, files: Map(path -> Uint8Array), base, label, scene};
+// `base` is the absolute URL that relative tile paths are fetched from (null: only the files).
+let current = null;
+let worker = null;
+let lastPage = null;
+let thumbs = [];
+let videoFile = null;
+
+function message(text, kind = "error") {
+  const li = document.createElement("li");
+  li.className = kind;
+  li.textContent = text;
+  $("messages").append(li);
+}
+
+function clearMessages() {
+  $("messages").replaceChildren();
+}
+
+function setStage(text, share) {
+  $("stage").textContent = text;
+  if (share !== undefined) $("progress").value = share;
+}
+
+function setRunning(running) {
+  $("run").disabled = running || !current;
+  $("demo").disabled = running;
+  $("cancel").disabled = !running;
+}
+
+// Frame thumbnails for the strip and the map's hover cards (blob: URLs).
+function showStrip(scene, files) {
+  thumbs.forEach((u) => URL.revokeObjectURL(u));
+  thumbs = scene.frames.map((f) => {
+    const bytes = files.get(f.image);
+    return bytes ? URL.createObjectURL(new Blob([bytes])) : null;
+  });
+  const strip = $("strip");
+  strip.replaceChildren();
+  thumbs.forEach((u, i) => {
+    if (!u) return;
+    const img = document.createElement("img");
+    img.src = u;
+    img.alt = `frame ${i}`;
+    img.title = scene.frames[i].image;
+    strip.append(img);
+  });
+}
+
+function setClip(sceneJson, files, base, label) {
+  let scene;
   try {
-    const r = await webgpuSelfTest();
-    device.textContent = `uavloc ${version()} — WebGPU adapter: ${r.adapter}; self-test ${r.ok ? "passed" : "FAILED"}`;
+    scene = parseScene(sceneJson);
   } catch (e) {
-    device.textContent = `WebGPU is not available here (${e}). Use a browser with WebGPU enabled.`;
+    message(`${label}: ${e}`);
+    return false;
+  }
+  current = { sceneJson, files, base, label, scene };
+  showStrip(scene, files);
+  const g = scene.gallery;
+  const gallery = g.kind === "tiles" ? `${g.tiles.length} tiles` : `XYZ z${g.zoom} ${g.url}`;
+  $("clip-info").textContent = `${label}: ${scene.frames.length} frames, gallery ${gallery}` +
+    (scene.ground_truth ? ", with ground truth" : "");
+  if (g.kind === "xyz") {
+    const url = g.url.includes("://") || base === null ? g.url : new URL(g.url, base).href;
+    initMap("map", url, g.zoom, (g.bbox.north + g.bbox.south) / 2, (g.bbox.east + g.bbox.west) / 2, g.zoom - 2);
+  }
+  setRunning(false);
+  return true;
+}
+
+async function fetchBytes(url) {
+  const r = await fetch(url);
+  if (!r.ok) throw new Error(`${url}: HTTP ${r.status}`);
+  return new Uint8Array(await r.arrayBuffer());
+}
+
+async function loadDemo() {
+  clearMessages();
+  setStage("loading the demo scene…", 0);
+  const r = await fetch(DEMO_BASE + "scene-xyz.json");
+  if (!r.ok) throw new Error(`the demo scene is not served (${DEMO_BASE}scene-xyz.json: HTTP ${r.status}); start it with scripts/demo.sh`);
+  const text = await r.text();
+  const scene = parseScene(text);
+  const files = new Map();
+  await Promise.all(scene.frames.map(async (f) => files.set(f.image, await fetchBytes(DEMO_BASE + f.image))));
+  return setClip(text, files, new URL(DEMO_BASE, location.href).href, "demo scene");
+}
+
+// A scene's files handed over as File objects with relative paths.
+async function sceneFromFiles(list) {
+  const files = new Map();
+  let sceneJson = null;
+  let total = 0;
+  for (const f of list) {
+    total += f.size;
+    if (total > LIMITS.sceneBytes) throw new Error(`the files are over ${LIMITS.sceneBytes >> 20} MB together`);
+    const rel = (f.webkitRelativePath || f.name).split("/").slice(f.webkitRelativePath ? 1 : 0).join("/");
+    const bytes = new Uint8Array(await f.arrayBuffer());
+    if (rel === "scene.json") sceneJson = new TextDecoder().decode(bytes);
+    files.set(rel, bytes);
+  }
+  return { sceneJson, files };
+}
+
+function satelliteForm() {
+  const num = (id) => Number($(id).value);
+  const bbox = { west: num("bb-w"), south: num("bb-s"), east: num("bb-e"), north: num("bb-n") };
+  if (["bb-w", "bb-s", "bb-e", "bb-n"].some((id) => $(id).value === "")) {
+    throw new Error("set the search area (W, S, E, N) or press “Use the map view as search area”");
+  }
+  const url = $("xyz-url").value.trim();
+  if (!/^https?:\/\//.test(url) && (url.includes(":") || url.startsWith("/") || url.startsWith("//"))) {
+    throw new Error("the XYZ URL must be http(s):// or relative to this page");
+  }
+  return { kind: "xyz", url, zoom: num("xyz-zoom"), bbox, crop_px: num("xyz-crop"), stride_px: num("xyz-stride") };
+}
+
+async function loadDropped(list) {
+  clearMessages();
+  list = [...list];
+  if (list.length === 0) return;
+  const zip = list.find((f) => f.name.toLowerCase().endsWith(".zip"));
+  const video = list.find((f) => f.type.startsWith("video/"));
+  const json = list.find((f) => f.name === "scene.json" || (f.webkitRelativePath || "").endsWith("/scene.json"));
+  if (zip) {
+    if (zip.size > LIMITS.sceneBytes) throw new Error(`${zip.name} is over ${LIMITS.sceneBytes >> 20} MB`);
+    const files = unzipScene(new Uint8Array(await zip.arrayBuffer()), zip.name);
+    const text = new TextDecoder().decode(files.get("scene.json"));
+    return setClip(text, files, null, zip.name);
+  }
+  if (json) {
+    const { sceneJson, files } = await sceneFromFiles(list);
+    return setClip(sceneJson, files, null, "scene folder");
+  }
+  if (video) {
+    if (video.size > LIMITS.videoBytes) throw new Error(`${video.name} is over ${LIMITS.videoBytes >> 20} MB`);
+    videoFile = video;
+    $("video-opts").hidden = false;
+    return sampleCurrentVideo();
+  }
+  const images = list.filter((f) => f.type.startsWith("image/"));
+  if (images.length === 0) throw new Error("no video, image, scene.json or .zip among the dropped files");
+  const { sceneJson, files } = await imageScene(images, satelliteForm(), hfov());
+  return setClip(sceneJson, files, location.href, `${images.length} images`);
+}
+
+function hfov() {
+  const v = $("hfov").value;
+  return v === "" ? null : Number(v);
+}
+
+async function sampleCurrentVideo() {
+  if (!videoFile) return;
+  const count = Number($("video-count").value);
+  const every = Number($("video-every").value);
+  setStage(`sampling ${videoFile.name}…`, 0);
+  const { sceneJson, files } = await sampleVideo(videoFile, { count, every }, satelliteForm(), hfov(),
+    (share) => setStage(`sampling ${videoFile.name}…`, share));
+  setStage("", 0);
+  return setClip(sceneJson, files, location.href, videoFile.name);
+}
+
+function newWorker() {
+  worker = new Worker(new URL("./worker.js", import.meta.url), { type: "module" });
+  worker.onmessage = (e) => onWorker(e.data);
+  worker.onerror = (e) => {
+    message(`the worker failed: ${e.message || e}`);
+    stopWorker();
+  };
+}
+
+function stopWorker() {
+  if (worker) worker.terminate();
+  worker = null;
+  setRunning(false);
+}
+
+function run() {
+  if (!current) return;
+  clearMessages();
+  if (!worker) newWorker();
+  setRunning(true);
+  setStage("starting…", 0);
+  const options = { top_k: Number($("top-k").value), refine: Number($("refine").value), validation: $("validation").value };
+  // Copies: the page keeps its own files for thumbnails and reruns.
+  const files = new Map([...current.files].map(([k, v]) => [k, v.slice()]));
+  worker.postMessage({ kind: "run", sceneJson: current.sceneJson, files, base: current.base, options });
+}
+
+function onWorker(m) {
+  if (m.kind === "ready") $("device").textContent = `uavloc ${version()} — pipeline worker ready`;
+  else if (m.kind === "progress") setStage(m.stage, m.share);
+  else if (m.kind === "warning") message(m.text, "warning");
+  else if (m.kind === "error") {
+    message(m.text);
+    setStage("failed", 0);
+    setRunning(false);
+  } else if (m.kind === "done") {
+    setRunning(false);
+    setStage(`done in ${(m.ms / 1000).toFixed(1)} s`, 1);
+    showPage(m.page);
   }
 }
 
-main().catch((e) => { device.textContent = `uavloc failed to start: ${e}`; });
+function cell(row, text, tag = "td") {
+  const c = document.createElement(tag);
+  c.textContent = text;
+  row.append(c);
+}
+
+function table(el, rows) {
+  el.replaceChildren();
+  for (const [k, v] of rows) {
+    const tr = document.createElement("tr");
+    cell(tr, k, "th");
+    cell(tr, v);
+    el.append(tr);
+  }
+}
+
+let urls = [];
+function blobUrl(bytes, type) {
+  const u = URL.createObjectURL(new Blob([bytes], { type }));
+  urls.push(u);
+  return u;
+}
+
+function showPage(p) {
+  urls.forEach((u) => URL.revokeObjectURL(u));
+  urls = [];
+  lastPage = p;
+  for (const w of p.warnings) message(w, "warning");
+  if (p.error) message(`localization failed: ${p.error}`);
+  const bev = $("bev");
+  if (p.bev_png) {
+    bev.src = blobUrl(p.bev_png, "image/png");
+    bev.hidden = false;
+  } else bev.hidden = true;
+  const list = $("candidates");
+  list.replaceChildren();
+  p.candidates.forEach((c, i) => {
+    const li = document.createElement("li");
+    if (c.chosen) li.className = "chosen";
+    const img = document.createElement("img");
+    if (p.candidate_thumbs) img.src = blobUrl(p.candidate_thumbs[i], "image/jpeg");
+    img.alt = `tile ${c.id}`;
+    const text = document.createElement("span");
+    text.textContent = `${c.id} — score ${c.score.toFixed(3)} (retrieval ${c.retrieval.toFixed(3)}, geometric ${c.geometric.toFixed(2)}, feature ${c.feature.toFixed(2)})` +
+      (c.iou !== null ? `, IoU ${c.iou.toFixed(2)}` : "") + (c.chosen ? " ★ chosen" : "");
+    li.append(img, text);
+    list.append(li);
+  });
+  const m = p.metrics;
+  const conf = p.confidence !== null ? p.confidence.toFixed(2) + (p.agreement !== null ? ` (agreement ${p.agreement.toFixed(2)})` : "") : "—";
+  table($("metrics"), m ? [
+    ["frames localized", `${m.frames_localized} / ${m.frames}`],
+    ["R@1 / R@5 / R@10", `${m["r@1"]} / ${m["r@5"]} / ${m["r@10"]}`],
+    ["AP", m.ap.toFixed(3)],
+    ["position error median", m.gpe_m ? `${m.gpe_m.median.toFixed(2)} m` : "—"],
+    ["heading error median", m.he_deg ? `${m.he_deg.median.toFixed(2)}°` : "—"],
+    ["MSR@10 m", m.msr["10"].toFixed(2)],
+    ["confidence", conf],
+  ] : [["ground truth", "none in this scene"], ["confidence", conf]]);
+  table($("timings"), Object.entries(p.result.timings_ms).map(([k, v]) => [k, `${v.toFixed(0)} ms`]));
+  const frames = p.result.frames.map((f, i) => ({
+    lat: f.lat, lon: f.lon, heading_deg: f.heading_deg, image: f.image,
+    t: current.scene.frames[i]?.t ?? null, thumb: thumbs[i] ?? null,
+  }));
+  const overlay = p.overlay_png && p.bev.overlay_bounds ? { url: blobUrl(p.overlay_png, "image/png"), bounds: p.bev.overlay_bounds } : null;
+  showResults({
+    frames, truth: p.truth, overlay,
+    candidates: p.candidates.map((c) => ({ id: c.id, rank: c.rank, score: c.score, chosen: c.chosen, bounds: c.bounds })),
+  });
+  for (const id of ["export-json", "export-geojson", "export-csv"]) $(id).disabled = false;
+}
+
+function download(name, text, type) {
+  const a = document.createElement("a");
+  a.href = URL.createObjectURL(new Blob([text], { type }));
+  a.download = name;
+  a.click();
+  setTimeout(() => URL.revokeObjectURL(a.href), 1000);
+}
+
+function guard(f) {
+  return (...args) => Promise.resolve(f(...args)).catch((e) => {
+    message(String(e.message || e));
+    setStage("", 0);
+    setRunning(false);
+  });
+}
+
+async function main() {
+  await init();
+  $("device").textContent = `uavloc ${version()}`;
+  $("attribution").textContent = `Satellite: ${$("xyz-attr").value}`;
+  $("xyz-attr").addEventListener("input", () => { $("attribution").textContent = `Satellite: ${$("xyz-attr").value}`; });
+  initMap("map", $("xyz-url").value, 19, 0, 0, 2);
+  $("demo").addEventListener("click", guard(async () => { if (await loadDemo()) run(); }));
+  $("run").addEventListener("click", guard(run));
+  $("cancel").addEventListener("click", () => {
+    stopWorker();
+    setStage("cancelled", 0);
+  });
+  $("files").addEventListener("change", guard((e) => loadDropped(e.target.files)));
+  $("folder").addEventListener("change", guard((e) => loadDropped(e.target.files)));
+  $("video-sample").addEventListener("click", guard(sampleCurrentVideo));
+  const drop = $("drop");
+  drop.addEventListener("dragover", (e) => { e.preventDefault(); drop.classList.add("over"); });
+  drop.addEventListener("dragleave", () => drop.classList.remove("over"));
+  drop.addEventListener("drop", guard((e) => {
+    e.preventDefault();
+    drop.classList.remove("over");
+    return loadDropped(e.dataTransfer.files);
+  }));
+  $("use-view").addEventListener("click", guard(() => {
+    const b = mapBounds();
+    $("bb-w").value = b.west.toFixed(6);
+    $("bb-s").value = b.south.toFixed(6);
+    $("bb-e").value = b.east.toFixed(6);
+    $("bb-n").value = b.north.toFixed(6);
+    initMap("map", $("xyz-url").value.trim(), Number($("xyz-zoom").value), 0, 0, 0);
+  }));
+  $("export-json").addEventListener("click", () => download("result.json", JSON.stringify(lastPage.result, null, 2), "application/json"));
+  $("export-geojson").addEventListener("click", () => download("trajectory.geojson", JSON.stringify(lastPage.geojson, null, 2), "application/geo+json"));
+  $("export-csv").addEventListener("click", () => download("trajectory.csv", lastPage.csv, "text/csv"));
+  newWorker();
+}
+
+main().catch((e) => { $("device").textContent = `uavloc failed to start: ${e}`; });

@@ -6,6 +6,7 @@ pub mod absolute;
 pub mod bev;
 pub mod ground;
 pub mod matcher;
+pub mod overlay;
 pub mod validate;
 
 use crate::metrics::median;
@@ -74,11 +75,15 @@ pub struct Localization {
     pub chosen: Option<usize>,
     /// Per frame of the reconstruction.
     pub frames: Vec<Option<AbsolutePose>>,
-    /// In [0, 1]: how much the chosen candidate stands out and correlates.
+    /// In [0, 1]: the chosen alignment's correlation strength times `agreement` (0.5 when
+    /// unknown).
     pub confidence: f64,
-    /// The north-up BEV at the chosen tile's resolution (or the first BEV when none was chosen).
+    /// The share of other candidate tiles covering the chosen place that agree with it
+    /// ([`validate::consensus`]); `None` when no other tile covers it.
+    pub agreement: Option<f64>,
+    /// The BEV the chosen candidate was aligned with (north-up after a refinement round).
     pub bev: Bev,
-    /// The chosen candidate's map from BEV pixels to tile pixels.
+    /// The chosen candidate's map from `bev`'s pixels to its tile's pixels.
     pub bev_to_tile: Option<Similarity2>,
     pub warnings: Vec<String>,
     pub timings_ms: Vec<(&'static str, f64)>,
@@ -208,7 +213,16 @@ pub fn localize(
                 .map(|&m| {
                     let k = shrink(cell * m, tiles[i].geo.meters_per_pixel);
                     align_candidate(
-                        rec, &fit.plane, &centroid, &towards, i, &tiles[i], m, k, best[i].0, &frame,
+                        &rec.points,
+                        &fit.plane,
+                        &centroid,
+                        &towards,
+                        i,
+                        &tiles[i],
+                        m,
+                        k,
+                        best[i].0,
+                        &frame,
                     )
                 })
                 .max_by(|a, b| peak_of(&a.0).total_cmp(&peak_of(&b.0)))
@@ -291,14 +305,75 @@ pub fn localize(
             .map(|fr| fr.camera_to_world.map(|p| locate(&p, f, &a, &g)))
             .collect();
         let peak = peaks[ci];
-        let confidence = (c.feature * ((peak - 0.1) / 0.3).clamp(0.0, 1.0)).clamp(0.0, 1.0);
+        // Confirmation: also align the (up to 3) other gallery tiles that cover the chosen place.
+        let mut placements: Vec<_> = cands
+            .iter()
+            .map(|(c, f)| placement(c, f, tiles, g.center))
+            .collect();
+        if let Some(p) = placements.get(ci).copied() {
+            let taken: Vec<usize> = cands.iter().map(|c| c.0.tile).collect();
+            let towards = north_up.as_ref().map_or(forward, |n| n.0.frame.north);
+            let m = c.meters_per_unit;
+            // Two more checks that need no overlap: the points of the first and of the second
+            // half of the clip, each aligned with the chosen tile on its own.
+            let split = reg[reg.len() / 2];
+            let halves: [Vec<crate::reconstruct::Point>; 2] = [
+                rec.points
+                    .iter()
+                    .filter(|p| p.frame < split)
+                    .copied()
+                    .collect(),
+                rec.points
+                    .iter()
+                    .filter(|p| p.frame >= split)
+                    .copied()
+                    .collect(),
+            ];
+            let mut jobs: Vec<(usize, Option<usize>)> = vec![(c.tile, Some(0)), (c.tile, Some(1))];
+            jobs.extend(
+                covering(tiles, g.center, p.east_north, &taken, 3)
+                    .into_iter()
+                    .map(|i| (i, None)),
+            );
+            let more = crate::par::map(jobs.len(), |k| {
+                let (i, half) = jobs[k];
+                let pts = half.map_or(&rec.points[..], |h| &halves[h][..]);
+                let s = shrink(cell * m, tiles[i].geo.meters_per_pixel);
+                let (c2, f2) = align_candidate(
+                    pts, &fit.plane, &centroid, &towards, i, &tiles[i], m, s, best[i].0, &frame,
+                );
+                let mut v = placement(&c2, &f2, tiles, g.center);
+                if half.is_some() {
+                    // A half judges the chosen placement wherever it fell on the tile.
+                    v.footprint = [
+                        f64::NEG_INFINITY,
+                        f64::NEG_INFINITY,
+                        f64::INFINITY,
+                        f64::INFINITY,
+                    ];
+                }
+                v
+            });
+            placements.extend(more);
+        }
+        let tol_m = (0.02 * f64::from(g.width) * g.meters_per_pixel).max(5.0);
+        let agreement = validate::consensus(ci, &placements, tol_m);
+        // Absolute evidence only (the softmax is relative to whatever else was retrieved): how
+        // well the chosen tile correlates, and whether the other tiles covering that point put
+        // the BEV in the same place.
+        let strength = ((peak - 0.1) / 0.3).clamp(0.0, 1.0);
+        let confidence = strength * agreement.unwrap_or(0.5);
         if confidence < 0.3 {
             warnings.push(format!(
-                "low confidence {confidence:.2}: the best alignment (tile {}) correlates at {peak:.2}; the site may not be in the gallery",
-                tiles[c.tile].id
+                "low confidence {confidence:.2}: the best alignment (tile {}) correlates at {peak:.2} and {}; the site may not be in the gallery",
+                tiles[c.tile].id,
+                agreement.map_or("no other tile covers that place".into(), |a| format!(
+                    "{:.0} % of the other tiles covering that place agree",
+                    100.0 * a
+                ))
             ));
         }
-        let bev = north_up.map(|n| n.0).unwrap_or(first);
+        let bev = rasterise(&rec.points, f);
         let bev_to_tile = Some(a);
         let chosen_k = Some(ci);
         let candidates = cands.into_iter().map(|c| c.0).collect();
@@ -310,11 +385,63 @@ pub fn localize(
             chosen: chosen_k,
             frames,
             confidence,
+            agreement,
             bev,
             bev_to_tile,
             warnings,
             timings_ms: timings,
         });
+    }
+}
+
+/// Up to `n` tiles not in `taken` whose footprint holds `point` (metres east/north of `origin`)
+/// with a 10 % margin, nearest first.
+fn covering(
+    tiles: &[GalleryTile],
+    origin: crate::geo::LatLon,
+    point: [f64; 2],
+    taken: &[usize],
+    n: usize,
+) -> Vec<usize> {
+    let mut hits: Vec<(f64, usize)> = tiles
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| !taken.contains(i))
+        .filter_map(|(i, t)| {
+            let (e, no) = crate::geo::east_north(origin, t.geo.center);
+            let hw = 0.4 * f64::from(t.geo.width) * t.geo.meters_per_pixel;
+            let hh = 0.4 * f64::from(t.geo.height) * t.geo.meters_per_pixel;
+            let (dx, dy) = (point[0] - e, point[1] - no);
+            (dx.abs() <= hw && dy.abs() <= hh).then_some((dx.hypot(dy), i))
+        })
+        .collect();
+    hits.sort_by(|a, b| a.0.total_cmp(&b.0));
+    hits.into_iter().take(n).map(|h| h.1).collect()
+}
+
+/// Where a candidate puts the BEV centre, in metres east/north of `origin` (NaN when it could
+/// not be aligned: a verdict against), with its tile's footprint.
+fn placement(
+    c: &Candidate,
+    f: &BevFrame,
+    tiles: &[GalleryTile],
+    origin: crate::geo::LatLon,
+) -> validate::Placement {
+    let g = &tiles[c.tile].geo;
+    let at = |px: [f64; 2]| {
+        let (e, n) = g.east_north(px);
+        crate::geo::east_north(origin, crate::geo::from_east_north(g.center, e, n))
+    };
+    let (w, top) = at([0.0, 0.0]);
+    let (east, bottom) = at([f64::from(g.width), f64::from(g.height)]);
+    let (centre, theta) = c.alignment.map_or(([f64::NAN; 2], f64::NAN), |a| {
+        let (e, n) = at(sim(&a).apply([f64::from(f.width) / 2.0, f64::from(f.height) / 2.0]));
+        ([e, n], a.theta)
+    });
+    validate::Placement {
+        east_north: centre,
+        theta,
+        footprint: [w, bottom, east, top],
     }
 }
 
@@ -381,7 +508,7 @@ fn rotate_to_north(f: &BevFrame, a: &Alignment) -> Vector3<f64> {
 /// in full tile pixels.
 #[allow(clippy::too_many_arguments)]
 fn align_candidate(
-    rec: &Reconstruction,
+    points: &[crate::reconstruct::Point],
     plane: &ground::Plane,
     centroid: &Vector3<f64>,
     towards: &Vector3<f64>,
@@ -406,7 +533,7 @@ fn align_candidate(
         image::imageops::FilterType::Triangle,
     );
     let alignment = frame.cell.is_finite().then(|| {
-        let r = raster_of(&rasterise(&rec.points, &frame));
+        let r = raster_of(&rasterise(points, &frame));
         matcher::align(&r, &small).map(|a| Alignment {
             scale: a.scale * f64::from(g.width) / f64::from(small.width()),
             t: a.t

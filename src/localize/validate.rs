@@ -43,6 +43,44 @@ pub fn feature(peaks: &[f64]) -> Vec<f64> {
     e.iter().map(|v| v / sum).collect()
 }
 
+/// A candidate's verdict on where the BEV is: its centre in metres east/north of a common
+/// origin and its rotation (NaN when it could not be aligned), and the candidate tile's
+/// footprint (west, south, east, north, metres).
+#[derive(Debug, Clone, Copy)]
+pub struct Placement {
+    pub east_north: [f64; 2],
+    pub theta: f64,
+    pub footprint: [f64; 4],
+}
+
+/// Independent confirmation of the chosen placement: of the other candidates whose tile holds the
+/// chosen BEV centre (well inside, 10 % margin), the share that put it within `tol_m` metres and
+/// 5° of the chosen placement. `None` when no other verdict covers that point or the chosen one
+/// is not aligned.
+pub fn consensus(chosen: usize, p: &[Placement], tol_m: f64) -> Option<f64> {
+    let c = p.get(chosen).copied().filter(|c| c.theta.is_finite())?;
+    let [x, y] = c.east_north;
+    let (mut eligible, mut agree) = (0, 0);
+    for (j, q) in p.iter().enumerate() {
+        if j == chosen {
+            continue;
+        }
+        let [w, s, e, n] = q.footprint;
+        let (mx, my) = (0.1 * (e - w), 0.1 * (n - s));
+        if x < w + mx || x > e - mx || y < s + my || y > n - my {
+            continue;
+        }
+        eligible += 1;
+        let d = (q.east_north[0] - x).hypot(q.east_north[1] - y);
+        let dt = (q.theta - c.theta + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)
+            - std::f64::consts::PI;
+        if d <= tol_m && dt.abs() <= 5f64.to_radians() {
+            agree += 1;
+        }
+    }
+    (eligible > 0).then(|| f64::from(agree) / f64::from(eligible))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -55,5 +93,28 @@ mod tests {
         let f = feature(&[0.5, 0.4]);
         assert!((f[0] + f[1] - 1.0).abs() < 1e-12);
         assert!((f[0] / f[1] - (0.1f64 / FEATURE_TEMPERATURE).exp()).abs() < 1e-9);
+    }
+
+    #[test]
+    fn consensus_counts_only_tiles_that_could_see_the_point() {
+        let at = |x: f64, y: f64, theta: f64, fp: [f64; 4]| Placement {
+            east_north: [x, y],
+            theta,
+            footprint: fp,
+        };
+        let near = [-100.0, -100.0, 100.0, 100.0];
+        let far = [500.0, 500.0, 700.0, 700.0];
+        let p = [
+            at(0.0, 0.0, 0.1, near),
+            at(3.0, -2.0, 0.11, near),              // agrees
+            at(40.0, 0.0, 0.1, near),               // too far
+            at(0.0, 0.0, 0.5, near),                // wrong heading
+            at(0.0, 0.0, 0.1, far),                 // cannot see the point: not counted
+            at(f64::NAN, f64::NAN, f64::NAN, near), // not aligned: against
+        ];
+        assert_eq!(consensus(0, &p, 10.0), Some(1.0 / 4.0));
+        assert_eq!(consensus(4, &p, 10.0), Some(2.0 / 5.0));
+        assert_eq!(consensus(0, &[p[0], p[4]], 10.0), None);
+        assert_eq!(consensus(5, &p, 10.0), None);
     }
 }

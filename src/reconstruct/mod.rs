@@ -3,7 +3,8 @@
 //!
 //! The classical engine ([`classical`]) needs no weights: ORB [`features`], verified pairwise
 //! matches, incremental registration ([`incremental`]) with the [`solvers`] and [`bundle`]
-//! adjustment, then plane-sweep densification ([`dense`]).
+//! adjustment, then plane-sweep densification ([`dense`]). The [`vggt`] engine runs the
+//! user's VGGT weights.
 
 pub mod align;
 pub mod bundle;
@@ -15,9 +16,11 @@ mod incremental;
 pub mod pose;
 pub mod solvers;
 mod tracks;
+pub mod vggt;
 
 pub use classical::{ClassicalEngine, ClassicalOptions};
 pub use pose::{Intrinsics, Pose};
+pub use vggt::VggtEngine;
 
 use image::RgbImage;
 use nalgebra::Vector3;
@@ -104,4 +107,30 @@ pub trait Engine {
         clip: &Clip,
         progress: &mut Progress<'_>,
     ) -> impl std::future::Future<Output = Result<Reconstruction, ReconstructError>>;
+}
+
+/// Either engine, chosen at run time.
+pub enum AnyEngine {
+    Classical(ClassicalEngine),
+    Vggt(Box<VggtEngine>),
+}
+
+impl AnyEngine {
+    pub fn name(&self) -> &'static str {
+        match self {
+            AnyEngine::Classical(e) => e.name(),
+            AnyEngine::Vggt(e) => e.name(),
+        }
+    }
+
+    pub async fn reconstruct(
+        &self,
+        clip: &Clip,
+        progress: &mut Progress<'_>,
+    ) -> Result<Reconstruction, ReconstructError> {
+        match self {
+            AnyEngine::Classical(e) => e.reconstruct(clip, progress).await,
+            AnyEngine::Vggt(e) => e.reconstruct(clip, progress).await,
+        }
+    }
 }

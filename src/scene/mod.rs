@@ -1,10 +1,11 @@
 //! The scene format (`uavloc-scene/1`, docs/SCENE_FORMAT.md): one localization problem.
 //!
 //! [`Scene::from_json`] parses and checks the structure (no file access, so the browser can use
-//! it); [`load`] (native) also resolves the paths against the scene folder and decodes the images.
+//! it); [`load_from`] (and [`load`], a folder natively) also resolves the paths against the scene's
+//! files and decodes the images.
 
+pub mod archive;
 mod check;
-#[cfg(not(target_arch = "wasm32"))]
 mod files;
 pub mod xyz;
 
@@ -13,7 +14,8 @@ use crate::geo::{BBox, LatLon};
 use serde::{Deserialize, Serialize};
 
 #[cfg(not(target_arch = "wasm32"))]
-pub use files::{LoadedScene, load};
+pub use files::{Folder, load};
+pub use files::{LoadedScene, Memory, SceneFiles, load_from};
 
 /// The `format` value of a scene file.
 pub const SCENE_FORMAT: &str = "uavloc-scene/1";

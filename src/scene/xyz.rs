@@ -1,10 +1,10 @@
 //! `xyz` galleries: Web Mercator tiles covering a bbox, mosaicked and cut into square candidates
 //! `z{zoom}_{px}_{py}` (the candidate's top-left global pixel), as SCENE_FORMAT.md says.
 
+use super::SceneFiles;
 use super::{Footprint, XyzSource};
 use crate::geo::{self, LatLon, TILE_SIZE};
 use image::{RgbImage, imageops};
-use std::path::PathBuf;
 
 /// Highest zoom accepted (no provider serves more).
 pub const MAX_ZOOM: u32 = 24;
@@ -150,33 +150,41 @@ pub fn tile_url(template: &str, z: u32, x: u32, y: u32) -> String {
         .replace("{y}", &y.to_string())
 }
 
-/// Where tiles come from: a local folder now; HTTP natively and `fetch` in the browser later.
+/// Where tiles come from.
 pub trait TileFetcher {
     /// The encoded image of tile (x, y) at zoom z, or why it could not be had.
     fn fetch(&self, z: u32, x: u32, y: u32) -> Result<Vec<u8>, String>;
 }
 
-/// Tiles in a folder, at the relative template's paths.
-pub struct LocalFolder {
-    pub root: PathBuf,
+/// A scene's tiles at its template's paths: under the scene folder natively; in a browser, the
+/// tiles the page fetched (keyed by the same filled-in template, URL or relative path).
+pub struct SceneTiles<'a> {
+    pub files: &'a dyn SceneFiles,
     pub template: String,
 }
 
-impl LocalFolder {
-    /// The tiles of `src`'s relative template under the scene folder `root`.
-    pub fn new(root: impl Into<PathBuf>, src: &XyzSource) -> Self {
-        LocalFolder {
-            root: root.into(),
+impl<'a> SceneTiles<'a> {
+    pub fn new(files: &'a dyn SceneFiles, src: &XyzSource) -> Self {
+        SceneTiles {
+            files,
             template: src.url.clone(),
         }
     }
 }
 
-impl TileFetcher for LocalFolder {
+impl TileFetcher for SceneTiles<'_> {
     fn fetch(&self, z: u32, x: u32, y: u32) -> Result<Vec<u8>, String> {
-        let path = self.root.join(tile_url(&self.template, z, x, y));
-        std::fs::read(&path).map_err(|e| format!("{}: {e}", path.display()))
+        self.files.read(&tile_url(&self.template, z, x, y))
     }
+}
+
+/// Every tile (z, x, y) that the source's bbox needs, row by row.
+pub fn tiles(src: &XyzSource) -> Result<Vec<(u32, u32, u32)>, XyzError> {
+    let (x0, y0, x1, y1) = pixel_rect(src)?;
+    let t = TILE_SIZE as u32;
+    Ok((y0 / t..=(y1 - 1) / t)
+        .flat_map(|ty| (x0 / t..=(x1 - 1) / t).map(move |tx| (src.zoom, tx, ty)))
+        .collect())
 }
 
 /// The bbox's tiles pasted together; tiles that failed are left black and listed.
@@ -193,34 +201,29 @@ pub struct Mosaic {
 pub fn mosaic(src: &XyzSource, fetcher: &dyn TileFetcher) -> Result<Mosaic, XyzError> {
     let (x0, y0, x1, y1) = pixel_rect(src)?;
     let t = TILE_SIZE as u32;
-    let (tx0, ty0, tx1, ty1) = (x0 / t, y0 / t, (x1 - 1) / t, (y1 - 1) / t);
     let mut image = RgbImage::new(x1 - x0, y1 - y0);
     let mut failed = Vec::new();
     let mut arrived = 0;
-    for ty in ty0..=ty1 {
-        for tx in tx0..=tx1 {
-            let name = format!("tile {}/{tx}/{ty}", src.zoom);
-            let tile = fetcher
-                .fetch(src.zoom, tx, ty)
-                .and_then(|b| {
-                    image::load_from_memory(&b).map_err(|e| format!("does not decode: {e}"))
-                })
-                .map(|i| i.to_rgb8())
-                .and_then(|i| match i.dimensions() {
-                    (w, h) if w == t && h == t => Ok(i),
-                    (w, h) => Err(format!("is {w}×{h}, expected {t}×{t}")),
-                });
-            match tile {
-                Ok(i) => {
-                    let (ox, oy) = (
-                        i64::from(tx * t) - i64::from(x0),
-                        i64::from(ty * t) - i64::from(y0),
-                    );
-                    imageops::replace(&mut image, &i, ox, oy);
-                    arrived += 1;
-                }
-                Err(e) => failed.push(format!("{name}: {e}")),
+    for (_, tx, ty) in tiles(src)? {
+        let name = format!("tile {}/{tx}/{ty}", src.zoom);
+        let tile = fetcher
+            .fetch(src.zoom, tx, ty)
+            .and_then(|b| image::load_from_memory(&b).map_err(|e| format!("does not decode: {e}")))
+            .map(|i| i.to_rgb8())
+            .and_then(|i| match i.dimensions() {
+                (w, h) if w == t && h == t => Ok(i),
+                (w, h) => Err(format!("is {w}×{h}, expected {t}×{t}")),
+            });
+        match tile {
+            Ok(i) => {
+                let (ox, oy) = (
+                    i64::from(tx * t) - i64::from(x0),
+                    i64::from(ty * t) - i64::from(y0),
+                );
+                imageops::replace(&mut image, &i, ox, oy);
+                arrived += 1;
             }
+            Err(e) => failed.push(format!("{name}: {e}")),
         }
     }
     if arrived == 0 {

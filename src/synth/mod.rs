@@ -163,9 +163,30 @@ fn now() -> web_time::Instant {
     web_time::Instant::now()
 }
 
+/// A generated scene's files by their path relative to the scene folder.
+pub type Files = std::collections::BTreeMap<String, Vec<u8>>;
+
 /// Generates the world, gallery and clip of `cfg` and writes them into `out` as a scene.
 pub fn generate(cfg: &SynthConfig, out: &Path) -> Result<Synthesized, SynthError> {
+    let (s, files) = generate_files(cfg)?;
+    for (rel, bytes) in &files {
+        let path = out.join(rel);
+        if let Some(dir) = path.parent() {
+            std::fs::create_dir_all(dir).map_err(|source| SynthError::Io {
+                path: dir.into(),
+                source,
+            })?;
+        }
+        std::fs::write(&path, bytes).map_err(|source| SynthError::Io { path, source })?;
+    }
+    Ok(s)
+}
+
+/// Generates the scene of `cfg` in memory (what [`generate`] writes; a browser uses it as is).
+pub fn generate_files(cfg: &SynthConfig) -> Result<(Synthesized, Files), SynthError> {
     cfg.check()?;
+    let mut files = Files::new();
+    let out = &mut files;
     let mut timings = Vec::new();
     let mut t = now();
     let mut lap = |name, t: &mut web_time::Instant| {
@@ -175,9 +196,6 @@ pub fn generate(cfg: &SynthConfig, out: &Path) -> Result<Synthesized, SynthError
     let origin = LatLon::new(cfg.lat, cfg.lon);
     let world = World::generate(cfg.seed, cfg.size_m, cfg.cell_m);
     lap("world", &mut t);
-    for sub in ["frames", "gallery"] {
-        mkdir(&out.join(sub))?;
-    }
     let sat_sun = light::sun(
         135.0 + 30.0 * noise::hash(cfg.seed, 1, 1),
         55.0 + 10.0 * noise::hash(cfg.seed, 1, 2),
@@ -223,7 +241,7 @@ pub fn generate(cfg: &SynthConfig, out: &Path) -> Result<Synthesized, SynthError
         let r = render::render(&world, &pyr, &light, cam);
         let img = degrade(r.rgb, cfg, k);
         let rel = format!("frames/{k:03}.jpg");
-        save_jpeg(&img, &out.join(&rel), 92)?;
+        save_jpeg(out, &img, &rel, 92)?;
         if k % cameras.len().div_ceil(8).max(1) == 0 && thumbs.len() < 8 {
             thumbs.push((img.clone(), false));
         }
@@ -284,7 +302,7 @@ pub fn generate(cfg: &SynthConfig, out: &Path) -> Result<Synthesized, SynthError
             frames: truth.clone(),
         }),
     };
-    write(&out.join("scene.json"), scene.to_json().as_bytes())?;
+    write(out, "scene.json", scene.to_json().into_bytes());
     // Contact sheet: frames, then the true tile (framed) and the other tiles of the site.
     if let Gallery::Tiles { tiles } = &scene.gallery {
         let gt = &scene
@@ -295,12 +313,15 @@ pub fn generate(cfg: &SynthConfig, out: &Path) -> Result<Synthesized, SynthError
         let mut site: Vec<&Tile> = tiles.iter().filter(|t| !t.id.starts_with('d')).collect();
         site.sort_by_key(|t| t.id != *gt);
         for t in site.into_iter().take(8) {
-            let path = out.join(&t.image);
-            let img = image::open(&path).map_err(|source| SynthError::Image { path, source })?;
+            let bytes = out.get(&t.image).map(Vec::as_slice).unwrap_or_default();
+            let img = image::load_from_memory(bytes).map_err(|source| SynthError::Image {
+                path: t.image.clone().into(),
+                source,
+            })?;
             thumbs.push((img.to_rgb8(), t.id == *gt));
         }
         let sheet = crate::sheet::contact_sheet(&thumbs, 200, 8);
-        save_jpeg(&sheet, &out.join("contact.jpg"), 85)?;
+        save_jpeg(out, &sheet, "contact.jpg", 85)?;
     }
     if cfg.xyz {
         let src = write_xyz(&ortho, &world, cfg, origin, out)?;
@@ -324,7 +345,7 @@ pub fn generate(cfg: &SynthConfig, out: &Path) -> Result<Synthesized, SynthError
             }),
             ..scene.clone()
         };
-        write(&out.join("scene-xyz.json"), xyz_scene.to_json().as_bytes())?;
+        write(out, "scene-xyz.json", xyz_scene.to_json().into_bytes());
         lap("XYZ pyramid", &mut t);
     }
     let truth_file = serde_json::json!({
@@ -336,43 +357,36 @@ pub fn generate(cfg: &SynthConfig, out: &Path) -> Result<Synthesized, SynthError
         })).collect::<Vec<_>>(),
     });
     write(
-        &out.join("synth.json"),
+        out,
+        "synth.json",
         serde_json::to_string_pretty(&truth_file)
             .unwrap_or_default()
-            .as_bytes(),
-    )?;
-    Ok(Synthesized {
+            .into_bytes(),
+    );
+    let s = Synthesized {
         scene,
         cameras,
         world,
         origin,
         timings,
-    })
+    };
+    Ok((s, files))
 }
 
-fn mkdir(p: &Path) -> Result<(), SynthError> {
-    std::fs::create_dir_all(p).map_err(|source| SynthError::Io {
-        path: p.into(),
-        source,
-    })
+fn write(out: &mut Files, rel: &str, bytes: Vec<u8>) {
+    out.insert(rel.into(), bytes);
 }
 
-fn write(p: &Path, bytes: &[u8]) -> Result<(), SynthError> {
-    std::fs::write(p, bytes).map_err(|source| SynthError::Io {
-        path: p.into(),
-        source,
-    })
-}
-
-fn save_jpeg(img: &RgbImage, path: &Path, quality: u8) -> Result<(), SynthError> {
+fn save_jpeg(out: &mut Files, img: &RgbImage, rel: &str, quality: u8) -> Result<(), SynthError> {
     let mut buf = Vec::new();
     image::codecs::jpeg::JpegEncoder::new_with_quality(&mut buf, quality)
         .encode_image(img)
         .map_err(|source| SynthError::Image {
-            path: path.into(),
+            path: rel.into(),
             source,
         })?;
-    write(path, &buf)
+    write(out, rel, buf);
+    Ok(())
 }
 
 /// Bilinear sample of the ortho image at world point (x, y); farmland outside.
@@ -406,7 +420,7 @@ fn write_tiles(
     origin: LatLon,
     prefix: &str,
     shift: [f64; 2],
-    out: &Path,
+    out: &mut Files,
 ) -> Result<Vec<Tile>, SynthError> {
     let side = f64::from(cfg.tile_px) * cfg.tile_mpp;
     let stride = side * 0.75;
@@ -424,7 +438,7 @@ fn write_tiles(
             });
             let id = format!("{prefix}s{}_{r:02}_{c:02}", w.seed);
             let rel = format!("gallery/{id}.jpg");
-            save_jpeg(&img, &out.join(&rel), 80)?;
+            save_jpeg(out, &img, &rel, 80)?;
             tiles.push(Tile {
                 id,
                 image: rel,
@@ -443,7 +457,7 @@ fn write_xyz(
     w: &World,
     cfg: &SynthConfig,
     origin: LatLon,
-    out: &Path,
+    out: &mut Files,
 ) -> Result<XyzSource, SynthError> {
     let cfg_err = |e: geo::GeoError| SynthError::Config {
         field: "lat/lon",
@@ -461,7 +475,6 @@ fn write_xyz(
         let (tx0, ty0) = geo::tile_of(nw, z).map_err(cfg_err)?;
         let (tx1, ty1) = geo::tile_of(se, z).map_err(cfg_err)?;
         for tx in tx0..=tx1 {
-            mkdir(&out.join(format!("xyz/{z}/{tx}")))?;
             for ty in ty0..=ty1 {
                 // World positions of the tile's corners; the map is smooth, so interpolate.
                 let corner = |a: f64, b: f64| -> Result<(f64, f64), SynthError> {
@@ -489,7 +502,7 @@ fn write_xyz(
                     };
                     image::Rgb(ortho_at(ortho, w, l(|c| c.0), l(|c| c.1)))
                 });
-                save_jpeg(&img, &out.join(format!("xyz/{z}/{tx}/{ty}.jpg")), 85)?;
+                save_jpeg(out, &img, &format!("xyz/{z}/{tx}/{ty}.jpg"), 85)?;
             }
         }
     }

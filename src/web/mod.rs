@@ -1,4 +1,8 @@
-//! The wasm entry points (browser only).
+//! The wasm entry points (browser only): [`run`] is what the app's Web Worker calls, [`map`]
+//! draws the results on the page's Leaflet map.
+
+pub mod map;
+pub mod run;
 
 use crate::{gpu, metrics, result::LocResult, scene::Scene};
 use serde::Serialize;
@@ -73,4 +77,15 @@ pub fn evaluate(
     let m = metrics::aggregate(&[s]);
     m.serialize(&serde_wasm_bindgen::Serializer::json_compatible())
         .map_err(|e| err(e.to_string()))
+}
+
+/// The files of a scene zip as a `Map` from path (relative to its scene.json) to bytes.
+#[wasm_bindgen(js_name = unzipScene)]
+pub fn unzip_scene(bytes: &[u8], name: &str) -> Result<js_sys::Map, JsValue> {
+    let files = crate::scene::archive::unzip(bytes, name).map_err(|e| JsValue::from_str(&e))?;
+    let m = js_sys::Map::new();
+    for (k, v) in files {
+        m.set(&k.into(), &js_sys::Uint8Array::from(&v[..]));
+    }
+    Ok(m)
 }

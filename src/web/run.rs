@@ -1,0 +1,276 @@
+//! A whole run in the browser (the app's Web Worker calls it): the scene's files as handed over
+//! by the page, the classical engine, the localizer, and everything the page shows.
+
+use crate::geo::BBox;
+use crate::localize::{LocalizeOptions, Validation, overlay};
+use crate::pipeline::{self, Gallery, SceneRun};
+use crate::reconstruct::{AnyEngine, ClassicalEngine};
+use crate::result::LocResult;
+use crate::scene::{self, Gallery as SceneGallery, LoadedScene, Memory, xyz};
+use image::{ImageFormat, RgbImage};
+use js_sys::{Array, Function, Map, Reflect, Uint8Array};
+use serde::{Deserialize, Serialize};
+use wasm_bindgen::prelude::*;
+
+fn js_err(e: impl std::fmt::Display) -> JsValue {
+    JsValue::from_str(&e.to_string())
+}
+
+/// The tiles an `xyz` scene needs, as `[{z, x, y, url}]` (`url` is the filled-in template, the
+/// key under which `runScene` expects the tile); empty for a `tiles` gallery.
+#[wasm_bindgen(js_name = xyzTiles)]
+pub fn xyz_tiles(scene_json: &str) -> Result<JsValue, JsValue> {
+    let s = scene::Scene::from_json(scene_json, "scene.json").map_err(js_err)?;
+    let out: Vec<serde_json::Value> = match &s.gallery {
+        SceneGallery::Tiles { .. } => Vec::new(),
+        SceneGallery::Xyz(src) => xyz::tiles(src)
+            .map_err(|e| js_err(format!("gallery.{e}")))?
+            .into_iter()
+            .map(|(z, x, y)| {
+                serde_json::json!({"z": z, "x": x, "y": y, "url": xyz::tile_url(&src.url, z, x, y)})
+            })
+            .collect(),
+    };
+    to_js(&out)
+}
+
+/// Options the page may set; absent fields keep the method's defaults.
+#[derive(Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+struct RunOptions {
+    top_k: Option<usize>,
+    refine: Option<usize>,
+    validation: Option<String>,
+}
+
+impl RunOptions {
+    fn localize(&self) -> Result<LocalizeOptions, String> {
+        let mut o = LocalizeOptions::default();
+        if let Some(k) = self.top_k {
+            o.top_k = k.clamp(1, 100);
+        }
+        if let Some(r) = self.refine {
+            o.refine = r.min(3);
+        }
+        if let Some(v) = &self.validation {
+            o.validation = match v.as_str() {
+                "none" => Validation::None,
+                "geometric" => Validation::Geometric,
+                "feature" => Validation::Feature,
+                "both" => Validation::Both,
+                other => {
+                    return Err(format!(
+                        "options.validation: {other:?} is not none|geometric|feature|both"
+                    ));
+                }
+            };
+        }
+        Ok(o)
+    }
+}
+
+/// Runs the classical pipeline on a scene: `files` maps each path of scene.json (and each
+/// fetched tile's URL) to its bytes, `failed` maps tiles that could not be fetched to why.
+/// `progress(stage, share)` is called along the way. Returns what the page shows: `result`
+/// (uavloc-result/1), `geojson`, `metrics` (with ground truth), `candidates`, `bev`, `truth`,
+/// `warnings`, and the images `bev_png`, `overlay_png` and each candidate's `thumb`.
+#[wasm_bindgen(js_name = runScene)]
+pub async fn run_scene(
+    scene_json: &str,
+    files: Map,
+    failed: Map,
+    options: JsValue,
+    progress: Function,
+) -> Result<JsValue, JsValue> {
+    let opts: RunOptions = if options.is_undefined() || options.is_null() {
+        RunOptions::default()
+    } else {
+        serde_wasm_bindgen::from_value(options).map_err(|e| js_err(format!("options: {e}")))?
+    };
+    let opts = opts.localize().map_err(js_err)?;
+    let mut mem = Memory::default();
+    files.for_each(&mut |v, k| {
+        if let Some(k) = k.as_string() {
+            mem.files.insert(k, Uint8Array::new(&v).to_vec());
+        }
+    });
+    failed.for_each(&mut |v, k| {
+        if let (Some(k), Some(v)) = (k.as_string(), v.as_string()) {
+            mem.failed.insert(k, v);
+        }
+    });
+    let s = scene::load_from(scene_json, "scene.json", Box::new(mem)).map_err(js_err)?;
+    let mut report = |stage: &str, share: f64| {
+        let _ = progress.call2(&JsValue::NULL, &stage.into(), &share.into());
+        true
+    };
+    report("decoding the clip", 0.0);
+    let clip = s.clip().map_err(js_err)?;
+    report("gallery", 0.0);
+    let t = web_time::Instant::now();
+    let (tiles, warnings) = crate::gallery::load(&s).map_err(js_err)?;
+    let descriptors = crate::localize::describe_gallery(&tiles);
+    let gallery = Gallery {
+        tiles,
+        descriptors,
+        stage: ("gallery", t.elapsed().as_secs_f64() * 1e3),
+        warnings,
+    };
+    let engine = AnyEngine::Classical(ClassicalEngine::default());
+    let run = pipeline::run(&s, &clip, &engine, gallery, &opts, &mut report)
+        .await
+        .map_err(js_err)?;
+    page(&s, &run)
+}
+
+#[derive(Serialize)]
+struct Page<'a> {
+    result: &'a LocResult,
+    geojson: serde_json::Value,
+    csv: String,
+    metrics: Option<serde_json::Value>,
+    error: Option<&'a str>,
+    warnings: &'a [String],
+    confidence: Option<f64>,
+    agreement: Option<f64>,
+    registered: usize,
+    points: usize,
+    truth: Vec<Truth>,
+    candidates: Vec<CandidateView>,
+    bev: Option<BevView>,
+}
+
+#[derive(Serialize)]
+struct Truth {
+    lat: f64,
+    lon: f64,
+    heading_deg: f64,
+}
+
+#[derive(Serialize)]
+struct CandidateView {
+    id: String,
+    rank: usize,
+    retrieval: f32,
+    geometric: f64,
+    feature: f64,
+    score: f64,
+    aligned: bool,
+    chosen: bool,
+    /// Footprint IoU with the true tile, when the scene has ground truth.
+    iou: Option<f64>,
+    bounds: BBox,
+}
+
+#[derive(Serialize)]
+struct BevView {
+    width: u32,
+    height: u32,
+    valid_share: f64,
+    /// Where `overlay_png` lies on the map.
+    overlay_bounds: Option<BBox>,
+}
+
+fn page(s: &LoadedScene, run: &SceneRun) -> Result<JsValue, JsValue> {
+    let loc = run.localization.as_ref().ok();
+    let metrics = s.scene.ground_truth.as_ref().and_then(|_| {
+        crate::metrics::score(&s.scene, &s.footprints, &run.result, "result.json")
+            .ok()
+            .map(|m| crate::metrics::aggregate(&[m]))
+    });
+    let truth_fp = s
+        .scene
+        .ground_truth
+        .as_ref()
+        .and_then(|g| s.footprints.iter().find(|f| f.id == g.tile_id));
+    let candidates: Vec<CandidateView> = loc.map_or(Vec::new(), |l| {
+        l.candidates
+            .iter()
+            .enumerate()
+            .map(|(k, c)| {
+                let t = &run.tiles[c.tile];
+                let fp = s.footprints.iter().find(|f| f.id == t.id);
+                CandidateView {
+                    id: t.id.clone(),
+                    rank: k + 1,
+                    retrieval: c.retrieval,
+                    geometric: c.geometric,
+                    feature: c.feature,
+                    score: c.score,
+                    aligned: c.alignment.is_some(),
+                    chosen: l.chosen == Some(k),
+                    iou: truth_fp.zip(fp).map(|(a, b)| crate::metrics::iou(a, b)),
+                    bounds: overlay::tile_bounds(&t.geo),
+                }
+            })
+            .collect()
+    });
+    let chosen_tile = loc.and_then(|l| Some(&run.tiles[l.candidates[l.chosen?].tile]));
+    let overlay = loc.and_then(|l| {
+        let a = l.bev_to_tile?;
+        Some(overlay::north_up(&l.bev, &a, &chosen_tile?.geo))
+    });
+    let view = Page {
+        result: &run.result,
+        geojson: pipeline::geojson(&run.result),
+        csv: pipeline::csv(&run.result),
+        metrics,
+        error: run.localization.as_ref().err().map(String::as_str),
+        warnings: &run.warnings,
+        confidence: loc.map(|l| l.confidence),
+        agreement: loc.and_then(|l| l.agreement),
+        registered: run.reconstruction.registered().len(),
+        points: run.reconstruction.points.len(),
+        truth: s.scene.ground_truth.as_ref().map_or(Vec::new(), |g| {
+            g.frames
+                .iter()
+                .map(|f| Truth {
+                    lat: f.lat,
+                    lon: f.lon,
+                    heading_deg: f.heading_deg,
+                })
+                .collect()
+        }),
+        candidates,
+        bev: loc.map(|l| BevView {
+            width: l.bev.frame.width,
+            height: l.bev.frame.height,
+            valid_share: l.bev.valid_share(),
+            overlay_bounds: overlay.as_ref().map(|o| o.1),
+        }),
+    };
+    let out = to_js(&view)?;
+    if let Some(l) = loc {
+        set_bytes(&out, "bev_png", &encode(&l.bev.rgb, ImageFormat::Png)?)?;
+        let thumbs = Array::new();
+        for c in &l.candidates {
+            let img = &run.tiles[c.tile].image;
+            let small = image::imageops::thumbnail(img, 160, 160);
+            thumbs.push(&Uint8Array::from(&encode(&small, ImageFormat::Jpeg)?[..]));
+        }
+        Reflect::set(&out, &"candidate_thumbs".into(), &thumbs)?;
+    }
+    if let Some((img, _)) = overlay {
+        let mut bytes = Vec::new();
+        img.write_to(&mut std::io::Cursor::new(&mut bytes), ImageFormat::Png)
+            .map_err(js_err)?;
+        set_bytes(&out, "overlay_png", &bytes)?;
+    }
+    Ok(out)
+}
+
+fn encode(img: &RgbImage, format: ImageFormat) -> Result<Vec<u8>, JsValue> {
+    let mut bytes = Vec::new();
+    img.write_to(&mut std::io::Cursor::new(&mut bytes), format)
+        .map_err(js_err)?;
+    Ok(bytes)
+}
+
+fn set_bytes(obj: &JsValue, key: &str, bytes: &[u8]) -> Result<(), JsValue> {
+    Reflect::set(obj, &key.into(), &Uint8Array::from(bytes)).map(|_| ())
+}
+
+fn to_js<T: Serialize + ?Sized>(v: &T) -> Result<JsValue, JsValue> {
+    v.serialize(&serde_wasm_bindgen::Serializer::json_compatible())
+        .map_err(js_err)
+}

@@ -1,0 +1,91 @@
+// End-to-end test of the web app: serves it with `uavloc serve`, opens it in headless Chromium
+// (playwright-core driving /usr/bin/chromium), runs the demo, waits for the trajectory and checks
+// the page; then feeds it a video it cannot decode and checks that it says so and stays usable.
+// Usage: node tests/e2e/app.mjs UAVLOC_BIN SCENE_DIR SCREENSHOT.png
+import { spawn } from "node:child_process";
+import { writeFileSync, mkdirSync } from "node:fs";
+import { dirname, join } from "node:path";
+import { tmpdir } from "node:os";
+import { chromium } from "playwright-core";
+
+const [bin, sceneDir, shot] = process.argv.slice(2);
+if (!bin || !sceneDir || !shot) {
+  console.error("usage: node tests/e2e/app.mjs UAVLOC_BIN SCENE_DIR SCREENSHOT.png");
+  process.exit(2);
+}
+const RUN_TIMEOUT_MS = Number(process.env.UAVLOC_E2E_TIMEOUT_MS || 600000);
+
+function fail(msg) {
+  console.error(`e2e: FAILED: ${msg}`);
+  process.exitCode = 1;
+}
+
+const server = spawn(bin, ["serve", "--port", "0", "--scene", sceneDir], { stdio: ["ignore", "pipe", "inherit"] });
+const url = await new Promise((resolve, reject) => {
+  let out = "";
+  server.stdout.on("data", (d) => {
+    out += d;
+    const m = out.match(/http:\/\/[^\s]+/);
+    if (m) resolve(m[0]);
+  });
+  server.on("exit", (c) => reject(new Error(`uavloc serve exited with ${c}`)));
+  setTimeout(() => reject(new Error("uavloc serve printed no URL in 20 s")), 20000);
+});
+console.log(`e2e: app at ${url}`);
+
+const browser = await chromium.launch({
+  executablePath: process.env.CHROMIUM || "/usr/bin/chromium",
+  args: ["--no-sandbox", "--enable-unsafe-webgpu"],
+});
+try {
+  const page = await browser.newPage({ viewport: { width: 1400, height: 1000 } });
+  const consoleErrors = [];
+  page.on("console", (m) => { if (m.type() === "error") consoleErrors.push(m.text()); });
+  page.on("pageerror", (e) => consoleErrors.push(String(e)));
+  await page.goto(url);
+  await page.waitForFunction(() => document.getElementById("device").textContent.includes("uavloc"));
+  const t0 = Date.now();
+  await page.click("#demo");
+  await page.waitForFunction(() => {
+    const s = document.getElementById("stage").textContent;
+    return s.startsWith("done") || s === "failed" || document.querySelector("#messages .error");
+  }, null, { timeout: RUN_TIMEOUT_MS, polling: 1000 });
+  const stage = await page.textContent("#stage");
+  console.log(`e2e: demo run: "${stage}" after ${((Date.now() - t0) / 1000).toFixed(1)} s`);
+  const errors = await page.$$eval("#messages .error", (l) => l.map((e) => e.textContent));
+  if (!stage.startsWith("done")) fail(`the demo did not finish: ${stage} ${errors.join(" | ")}`);
+  const frames = await page.$$eval(".uavloc-frame", (l) => l.length);
+  const cands = await page.$$eval(".uavloc-candidate", (l) => l.length);
+  const chosen = await page.$$eval(".uavloc-candidate.chosen", (l) => l.length);
+  const metrics = await page.$$eval("#metrics tr", (l) => l.map((r) => r.textContent));
+  console.log(`e2e: ${frames} frame markers, ${cands} candidate rectangles (${chosen} chosen)`);
+  console.log(`e2e: metrics: ${metrics.join("; ")}`);
+  if (frames !== 16) fail(`expected 16 frame markers, found ${frames}`);
+  if (cands !== 10) fail(`expected 10 candidate rectangles, found ${cands}`);
+  if (chosen !== 1) fail(`expected one chosen candidate, found ${chosen}`);
+  if (!metrics.some((m) => m.startsWith("R@1"))) fail("no metrics shown");
+  mkdirSync(dirname(shot), { recursive: true });
+  await page.screenshot({ path: shot, fullPage: true });
+  console.log(`e2e: screenshot ${shot}`);
+
+  // A "video" the browser cannot decode: a clear message, and the page still works.
+  for (const [id, v] of [["bb-w", "8.54"], ["bb-s", "47.37"], ["bb-e", "8.55"], ["bb-n", "47.38"]]) {
+    await page.fill(`#${id}`, v);
+  }
+  const bad = join(tmpdir(), "uavloc-broken.mp4");
+  writeFileSync(bad, Buffer.from("this is not a video".repeat(100)));
+  await page.setInputFiles("#files", bad);
+  await page.waitForSelector("#messages .error", { timeout: 30000 });
+  const msg = await page.textContent("#messages .error");
+  console.log(`e2e: broken video: "${msg}"`);
+  if (!/cannot decode|could not open/.test(msg)) fail(`unclear message for a broken video: ${msg}`);
+  if (await page.isDisabled("#demo")) fail("the demo button is disabled after a bad upload");
+  const real = consoleErrors.filter((e) => !e.includes("favicon"));
+  if (real.length) console.log(`e2e: console errors: ${real.join(" | ")}`);
+} catch (e) {
+  fail(String(e.stack || e));
+} finally {
+  await browser.close();
+  server.kill();
+}
+console.log(process.exitCode ? "e2e: FAILED" : "e2e: passed");

@@ -1,0 +1,476 @@
+#![cfg(not(target_arch = "wasm32"))]
+//! Parity of the burn port with the official PyTorch VGGT on the `vggt-tiny` fixture,
+//! plus error handling of bad weights and inputs.
+
+use burn::tensor::{Device, Tensor, TensorData};
+use safetensors::{Dtype, SafeTensors, tensor::TensorView};
+use uavloc::vggt::{Vggt, VggtConfig};
+
+const FIXTURE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/fixtures/vggt-tiny");
+/// Absolute tolerance of depth, points, confidences and cameras (fixture README).
+const ABS_TOL: f32 = 1e-4;
+/// Token tolerance, relative to the tensor's largest absolute value (fixture README).
+const TOKEN_REL_TOL: f32 = 1e-3;
+
+fn read(name: &str) -> Vec<u8> {
+    std::fs::read(format!("{FIXTURE}/{name}")).expect("fixture file")
+}
+
+fn config() -> VggtConfig {
+    let json = String::from_utf8(read("config.json")).expect("utf8");
+    VggtConfig::from_json(&json).expect("config")
+}
+
+fn device() -> Device {
+    Device::flex()
+}
+
+fn model_from(bytes: &[u8]) -> Vggt {
+    let (m, warnings) = Vggt::from_bytes(&config(), bytes, &device()).expect("model");
+    assert!(warnings.is_empty(), "unexpected warnings: {warnings:?}");
+    m
+}
+
+fn f32s(view: &TensorView) -> Vec<f32> {
+    assert_eq!(view.dtype(), Dtype::F32);
+    view.data()
+        .chunks_exact(4)
+        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+        .collect()
+}
+
+fn input<const D: usize>(st: &SafeTensors, name: &str) -> Tensor<D> {
+    let v = st.tensor(name).expect(name);
+    let shape: [usize; D] = v.shape().try_into().expect("rank");
+    Tensor::from_data(TensorData::new(f32s(&v), shape), &device())
+}
+
+fn values<const D: usize>(t: Tensor<D>) -> (Vec<usize>, Vec<f32>) {
+    let shape = t.dims().to_vec();
+    (shape, t.try_into_vec_as::<f32>().expect("readback"))
+}
+
+/// Compare with the reference; returns the max abs error. `relative`: tokens tolerance.
+fn check<const D: usize>(st: &SafeTensors, name: &str, got: Tensor<D>, relative: bool) -> f32 {
+    let want_view = st.tensor(name).expect(name);
+    let want = f32s(&want_view);
+    let (shape, got) = values(got);
+    let n_want: usize = want_view.shape().iter().product();
+    assert_eq!(
+        shape.iter().product::<usize>(),
+        n_want,
+        "{name}: shape {shape:?} vs {:?}",
+        want_view.shape()
+    );
+    let err = got
+        .iter()
+        .zip(&want)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0f32, f32::max);
+    assert!(
+        got.iter().all(|v| v.is_finite()),
+        "{name}: non-finite output"
+    );
+    let max_abs = want.iter().map(|v| v.abs()).fold(0f32, f32::max);
+    let tol = if relative {
+        TOKEN_REL_TOL * max_abs
+    } else {
+        ABS_TOL
+    };
+    println!("{name:<36} max|err| = {err:.3e}  (tol {tol:.1e}, max|ref| {max_abs:.3e})");
+    assert!(err <= tol, "{name}: max abs error {err} > {tol}");
+    err
+}
+
+fn run_case(case: &str) {
+    let reference = read("reference.safetensors");
+    let st = SafeTensors::deserialize(&reference).expect("reference");
+    let model = model_from(&read("weights.safetensors"));
+    let images: Tensor<5> = input(&st, &format!("{case}.images"));
+    let [b, s, c, h, w] = images.dims();
+    let out = model
+        .forward(images.reshape([b * s, c, h, w]))
+        .expect("forward");
+    let n = |k: &str| format!("{case}.{k}");
+    check(&st, &n("patch_tokens"), out.patch_tokens, true);
+    for (i, l) in out.aggregated_layers.iter().enumerate() {
+        check(
+            &st,
+            &n(&format!("aggregated.{l}")),
+            out.aggregated[i].clone(),
+            true,
+        );
+    }
+    for (i, p) in out.pose_enc_iters.into_iter().enumerate() {
+        check(&st, &n(&format!("pose_enc.{i}")), p, false);
+    }
+    check(&st, &n("depth"), out.depth, false);
+    check(&st, &n("depth_conf"), out.depth_conf, false);
+    check(&st, &n("world_points"), out.world_points, false);
+    check(&st, &n("world_points_conf"), out.world_points_conf, false);
+    check(&st, &n("extrinsic"), out.extrinsic, false);
+    check(&st, &n("intrinsic"), out.intrinsic, false);
+}
+
+#[test]
+fn parity_square() {
+    run_case("square");
+}
+
+#[test]
+fn parity_wide() {
+    run_case("wide");
+}
+
+#[test]
+fn parity_satwise() {
+    let bytes = read("satwise.safetensors");
+    let st = SafeTensors::deserialize(&bytes).expect("satwise");
+    let model = model_from(&read("weights.safetensors"));
+    let uav: Tensor<4> = input(&st, "satwise.uav_images");
+    let sat: Tensor<4> = input(&st, "satwise.sat_images");
+    let out = model.forward_satwise(uav, sat).expect("satwise forward");
+    for (i, l) in out.aggregated_layers.iter().enumerate() {
+        let u = format!("satwise.uav_aggregated.{l}");
+        check(&st, &u, out.uav_aggregated[i].clone(), true);
+        let s = format!("satwise.sat_aggregated.{l}");
+        check(&st, &s, out.sat_aggregated[i].clone(), true);
+    }
+    check(&st, "satwise.sat_pose_enc", out.sat_pose_enc, false);
+    check(
+        &st,
+        "satwise.uav_pose_enc_with_sat",
+        out.uav_pose_enc_with_sat,
+        false,
+    );
+    check(&st, "satwise.sat_depth", out.sat_depth, false);
+    check(&st, "satwise.sat_depth_conf", out.sat_depth_conf, false);
+    check(&st, "satwise.sat_world_points", out.sat_world_points, false);
+    check(
+        &st,
+        "satwise.sat_world_points_conf",
+        out.sat_world_points_conf,
+        false,
+    );
+}
+
+/// Chunked attention (tiny budget) must give the same numbers as one-shot attention.
+#[test]
+fn attention_chunking_is_exact() {
+    let reference = read("reference.safetensors");
+    let st = SafeTensors::deserialize(&reference).expect("reference");
+    let model = model_from(&read("weights.safetensors")).with_attention_budget(256);
+    let images: Tensor<5> = input(&st, "square.images");
+    let [b, s, c, h, w] = images.dims();
+    let out = model
+        .forward(images.reshape([b * s, c, h, w]))
+        .expect("forward");
+    check(&st, "square.depth", out.depth, false);
+    check(&st, "square.world_points", out.world_points, false);
+}
+
+/// Rebuild `weights.safetensors` with `edit` applied to each (name, dtype, shape, bytes).
+fn rewrite(
+    edit: impl Fn(&str, Dtype, Vec<usize>, Vec<u8>) -> Option<(Dtype, Vec<usize>, Vec<u8>)>,
+) -> Vec<u8> {
+    let bytes = read("weights.safetensors");
+    let st = SafeTensors::deserialize(&bytes).expect("weights");
+    let owned: Vec<(String, Dtype, Vec<usize>, Vec<u8>)> = st
+        .iter()
+        .filter_map(|(n, v)| {
+            edit(n, v.dtype(), v.shape().to_vec(), v.data().to_vec())
+                .map(|(d, s, b)| (n.to_string(), d, s, b))
+        })
+        .collect();
+    let views: Vec<(String, TensorView)> = owned
+        .iter()
+        .map(|(n, d, s, b)| (n.clone(), TensorView::new(*d, s.clone(), b).expect("view")))
+        .collect();
+    safetensors::serialize(views, None).expect("serialize")
+}
+
+fn load_err(bytes: &[u8]) -> String {
+    match Vggt::from_bytes(&config(), bytes, &device()) {
+        Ok(_) => panic!("loading should fail"),
+        Err(e) => e.to_string(),
+    }
+}
+
+#[test]
+fn truncated_weights_file() {
+    let bytes = read("weights.safetensors");
+    for len in [4, 100, bytes.len() / 2, bytes.len() - 1] {
+        let msg = load_err(&bytes[..len]);
+        println!("truncated to {len}: {msg}");
+        assert!(msg.contains("truncated or corrupt"), "{msg}");
+    }
+}
+
+#[test]
+fn missing_tensor() {
+    let name = "aggregator.global_blocks.2.attn.qkv.weight";
+    let bytes = rewrite(|n, d, s, b| (n != name).then_some((d, s, b)));
+    let msg = load_err(&bytes);
+    println!("{msg}");
+    assert!(
+        msg.contains("missing tensor") && msg.contains(name),
+        "{msg}"
+    );
+}
+
+#[test]
+fn wrong_shape() {
+    let name = "depth_head.projects.1.weight";
+    let bytes = rewrite(|n, d, s, b| {
+        if n == name {
+            // [32, 128, 1, 1] -> [16, 256, 1, 1]: same byte count, different shape
+            Some((d, vec![16, 256, 1, 1], b))
+        } else {
+            Some((d, s, b))
+        }
+    });
+    let msg = load_err(&bytes);
+    println!("{msg}");
+    assert!(
+        msg.contains(name) && msg.contains("[16, 256, 1, 1]") && msg.contains("[32, 128, 1, 1]"),
+        "{msg}"
+    );
+}
+
+#[test]
+fn unsupported_dtype() {
+    let name = "camera_head.trunk_norm.weight";
+    let bytes = rewrite(|n, d, s, b| {
+        if n == name {
+            let ints: Vec<u8> = b.chunks_exact(4).flat_map(|_| 1i32.to_le_bytes()).collect();
+            Some((Dtype::I32, s, ints))
+        } else {
+            Some((d, s, b))
+        }
+    });
+    let msg = load_err(&bytes);
+    println!("{msg}");
+    assert!(
+        msg.contains(name) && msg.contains("unsupported dtype") && msg.contains("I32"),
+        "{msg}"
+    );
+}
+
+#[test]
+fn unused_tensor_is_a_warning() {
+    let bytes = rewrite(|n, d, s, b| Some((d, s, b)).filter(|_| !n.is_empty()));
+    let st_bytes = {
+        let extra = vec![0u8; 8];
+        let st = SafeTensors::deserialize(&bytes).expect("weights");
+        let mut views: Vec<(String, TensorView)> =
+            st.iter().map(|(n, v)| (n.to_string(), v)).collect();
+        views.push((
+            "extra.thing".into(),
+            TensorView::new(Dtype::F32, vec![2], &extra).expect("view"),
+        ));
+        views.push((
+            "track_head.x".into(),
+            TensorView::new(Dtype::F32, vec![2], &extra).expect("view"),
+        ));
+        safetensors::serialize(views, None).expect("serialize")
+    };
+    let (_, warnings) = Vggt::from_bytes(&config(), &st_bytes, &device()).expect("model");
+    assert_eq!(warnings.len(), 1, "{warnings:?}");
+    assert!(warnings[0].contains("extra.thing"));
+}
+
+#[test]
+fn wrong_image_size_and_shape() {
+    let model = model_from(&read("weights.safetensors"));
+    let bad = Tensor::<4>::zeros([2, 3, 56, 50], &device());
+    let msg = match model.forward(bad) {
+        Ok(_) => panic!("should fail"),
+        Err(e) => e.to_string(),
+    };
+    println!("{msg}");
+    assert!(
+        msg.contains("56x50") && msg.contains("images") && msg.contains("14"),
+        "{msg}"
+    );
+    let bad = Tensor::<4>::zeros([2, 4, 56, 56], &device());
+    let msg = match model.forward(bad) {
+        Ok(_) => panic!("should fail"),
+        Err(e) => e.to_string(),
+    };
+    println!("{msg}");
+    assert!(
+        msg.contains("images") && msg.contains("[2, 4, 56, 56]"),
+        "{msg}"
+    );
+    let uav = Tensor::<4>::zeros([2, 3, 56, 56], &device());
+    let sat = Tensor::<4>::zeros([1, 3, 28, 30], &device());
+    let msg = match model.forward_satwise(uav, sat) {
+        Ok(_) => panic!("should fail"),
+        Err(e) => e.to_string(),
+    };
+    println!("{msg}");
+    assert!(msg.contains("sat_images") && msg.contains("28x30"), "{msg}");
+}
+
+#[test]
+fn bad_config_is_rejected() {
+    let json = String::from_utf8(read("config.json")).expect("utf8");
+    let extra = json.replacen('{', "{\"bogus_field\": 1,", 1);
+    let err = VggtConfig::from_json(&extra)
+        .err()
+        .map(|e| e.to_string())
+        .unwrap_or_default();
+    assert!(err.contains("bogus_field"), "{err}");
+}
+
+/// Weights stored as f16 (and bf16) load and give outputs close to the f32 ones.
+#[test]
+fn half_precision_weights() {
+    let reference = read("reference.safetensors");
+    let st = SafeTensors::deserialize(&reference).expect("reference");
+    let images: Tensor<5> = input(&st, "square.images");
+    let [b, s, c, h, w] = images.dims();
+    let images = images.reshape([b * s, c, h, w]);
+    let f32_out = model_from(&read("weights.safetensors"))
+        .forward(images.clone())
+        .expect("forward");
+    let (_, want_depth) = values(f32_out.depth);
+    let (_, want_pts) = values(f32_out.world_points);
+    for (dtype, conv) in [
+        (
+            Dtype::F16,
+            (|x: f32| half::f16::from_f32(x).to_le_bytes()) as fn(f32) -> [u8; 2],
+        ),
+        (Dtype::BF16, |x: f32| half::bf16::from_f32(x).to_le_bytes()),
+    ] {
+        let bytes = rewrite(|_, _, s, b| {
+            let out: Vec<u8> = b
+                .chunks_exact(4)
+                .flat_map(|c| conv(f32::from_le_bytes([c[0], c[1], c[2], c[3]])))
+                .collect();
+            Some((dtype, s, out))
+        });
+        let out = model_from(&bytes).forward(images.clone()).expect("forward");
+        let (_, depth) = values(out.depth);
+        let (_, pts) = values(out.world_points);
+        let rel = |a: &[f32], b: &[f32]| {
+            let e = a
+                .iter()
+                .zip(b)
+                .map(|(x, y)| (x - y).abs())
+                .fold(0f32, f32::max);
+            e / b.iter().map(|v| v.abs()).fold(0f32, f32::max)
+        };
+        let (rd, rp) = (rel(&depth, &want_depth), rel(&pts, &want_pts));
+        println!("{dtype:?} weights: depth rel err {rd:.3e}, points rel err {rp:.3e}");
+        let tol = if dtype == Dtype::F16 { 2e-2 } else { 1e-1 };
+        assert!(rd < tol && rp < tol, "{dtype:?}: {rd} {rp}");
+    }
+}
+
+mod torch_save;
+
+/// A PyTorch `model.pt` (torch.save zip) held in memory loads and gives the reference numbers.
+#[test]
+fn pytorch_zip_checkpoint() {
+    let bytes = read("weights.safetensors");
+    let st = SafeTensors::deserialize(&bytes).expect("weights");
+    let entries: Vec<torch_save::Entry> = st
+        .iter()
+        .map(|(n, v)| {
+            (
+                n.to_string(),
+                "FloatStorage",
+                v.shape().to_vec(),
+                v.data().to_vec(),
+            )
+        })
+        .collect();
+    let pt = torch_save::write(&entries);
+    // The writer is checked independently with pytorch-reader, which reads from a file.
+    let path = format!("{}/vggt_tiny.pt", env!("CARGO_TARGET_TMPDIR"));
+    std::fs::write(&path, &pt).expect("write .pt");
+    let reader = pytorch_reader::PytorchReader::new(&path).expect("pytorch-reader");
+    assert_eq!(reader.len(), entries.len());
+    let (name, _, shape, data) = &entries[7];
+    let t = reader.get(name).expect("tensor");
+    assert_eq!(t.shape(), &shape[..]);
+    assert_eq!(&t.read().expect("read"), data);
+
+    let model = model_from(&pt);
+    let reference = read("reference.safetensors");
+    let rst = SafeTensors::deserialize(&reference).expect("reference");
+    let images: Tensor<5> = input(&rst, "square.images");
+    let [b, s, c, h, w] = images.dims();
+    let out = model
+        .forward(images.reshape([b * s, c, h, w]))
+        .expect("forward");
+    check(&rst, "square.depth", out.depth, false);
+    check(&rst, "square.world_points", out.world_points, false);
+    check(&rst, "square.extrinsic", out.extrinsic, false);
+
+    let msg = load_err(&pt[..pt.len() - 30]);
+    println!("truncated .pt: {msg}");
+    assert!(
+        msg.contains("truncated or corrupt") && msg.contains("PyTorch"),
+        "{msg}"
+    );
+    let msg = load_err(&pt[..pt.len() / 2]);
+    println!("half .pt: {msg}");
+    assert!(msg.contains("truncated or corrupt"), "{msg}");
+}
+
+#[test]
+fn vggt_1b_config_is_consistent() {
+    let c = VggtConfig::vggt_1b();
+    c.validate().expect("valid");
+    assert_eq!(c.used_layers(), vec![4, 11, 17, 23]);
+    assert_eq!(c.patch_start_idx(), 5);
+}
+
+/// `localize --engine vggt` on the fixture weights: the numbers are meaningless (random
+/// weights), but the whole path runs and every frame gets a position or a reason.
+#[test]
+fn vggt_engine_runs_the_pipeline_end_to_end() {
+    use uavloc::localize::LocalizeOptions;
+    use uavloc::reconstruct::{AnyEngine, VggtEngine};
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = uavloc::synth::SynthConfig {
+        seed: 5,
+        frames: 4,
+        distractors: 1,
+        xyz: false,
+        ..Default::default()
+    };
+    uavloc::synth::generate(&cfg, dir.path()).unwrap();
+    let s = uavloc::scene::load(dir.path()).unwrap();
+    let engine = AnyEngine::Vggt(Box::new(VggtEngine::new(
+        model_from(&read("weights.safetensors")),
+        device(),
+    )));
+    let cache = tempfile::tempdir().unwrap();
+    let run = uavloc::pipeline::run_scene(
+        &s,
+        &s.clip().unwrap(),
+        &engine,
+        &LocalizeOptions::default(),
+        cache.path(),
+        &mut |_, _| true,
+    )
+    .unwrap();
+    let rec = &run.reconstruction;
+    assert_eq!(rec.engine, "vggt");
+    assert_eq!(rec.registered().len(), 4);
+    // 640×480 frames run at 56×42: half of each frame's pixels kept.
+    assert_eq!(rec.points.len(), 4 * 56 * 42 / 2);
+    assert_eq!(run.result.engine, "vggt");
+    assert_eq!(run.result.frames.len(), 4);
+    for f in &run.result.frames {
+        assert!(f.lat.is_some() || f.error.is_some(), "{f:?}");
+    }
+    println!(
+        "vggt tiny end to end: {:?}, warnings {:?}",
+        run.localization.as_ref().err(),
+        run.warnings
+    );
+}

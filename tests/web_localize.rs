@@ -1,0 +1,116 @@
+//! Browser tests of the app's wasm API: the whole classical pipeline on the demo scene inside
+//! Chromium, in a Web Worker (the scene is generated in the page, byte for byte what `uavloc synth --seed 1`
+//! writes), with its accuracy asserted; and bad input named, not panicking.
+#![cfg(target_arch = "wasm32")]
+
+use js_sys::{Function, Map, Uint8Array};
+use wasm_bindgen::JsValue;
+use wasm_bindgen_test::*;
+
+// In a dedicated worker, like the app: the page (and the test runner polling it) stays
+// responsive during the long synchronous stages.
+wasm_bindgen_test_configure!(run_in_dedicated_worker);
+
+fn demo() -> (String, Map) {
+    let cfg = uavloc::synth::SynthConfig {
+        seed: 1,
+        ..Default::default()
+    };
+    let (_, files) = uavloc::synth::generate_files(&cfg).expect("demo scene");
+    let text = String::from_utf8(files["scene-xyz.json"].clone()).unwrap();
+    let map = Map::new();
+    for (k, v) in &files {
+        map.set(&k.as_str().into(), &Uint8Array::from(&v[..]));
+    }
+    (text, map)
+}
+
+fn log(s: &str) {
+    web_sys::console::log_1(&s.into());
+}
+
+#[wasm_bindgen_test]
+async fn the_demo_scene_is_localized_in_the_browser() {
+    let t = web_time::Instant::now();
+    let (text, files) = demo();
+    log(&format!(
+        "demo scene generated in {:.1} s",
+        t.elapsed().as_secs_f64()
+    ));
+    let t = web_time::Instant::now();
+    let progress = Function::new_no_args("");
+    let page = uavloc::web::run::run_scene(&text, files, Map::new(), JsValue::UNDEFINED, progress)
+        .await
+        .unwrap_or_else(|e| panic!("runScene: {e:?}"));
+    log(&format!("runScene in {:.1} s", t.elapsed().as_secs_f64()));
+    let v: serde_json::Value = serde_wasm_bindgen::from_value(page.clone()).unwrap();
+    let m = &v["metrics"];
+    log(&format!("metrics: {m}"));
+    log(&format!("timings: {}", v["result"]["timings_ms"]));
+    assert_eq!(m["r@1"], 1.0, "{m}");
+    assert!(m["gpe_m"]["median"].as_f64().unwrap() <= 3.0, "{m}");
+    assert!(m["he_deg"]["median"].as_f64().unwrap() <= 2.0, "{m}");
+    assert!(m["msr"]["10"].as_f64().unwrap() >= 0.95, "{m}");
+    // What the page draws: K candidates with one chosen, the BEV and its overlay.
+    let cands = v["candidates"].as_array().unwrap();
+    assert_eq!(cands.len(), 10);
+    assert_eq!(cands.iter().filter(|c| c["chosen"] == true).count(), 1);
+    for key in ["bev_png", "overlay_png"] {
+        let b = js_sys::Reflect::get(&page, &key.into()).unwrap();
+        assert!(Uint8Array::new(&b).length() > 1000, "{key}");
+    }
+    assert!(v["csv"].as_str().unwrap().lines().count() == 17);
+}
+
+#[wasm_bindgen_test]
+async fn bad_input_is_named() {
+    let (text, files) = demo();
+    // Every satellite tile "answered 404": the run stops with a message naming the gallery.
+    let tiles: Vec<serde_json::Value> =
+        serde_wasm_bindgen::from_value(uavloc::web::run::xyz_tiles(&text).unwrap()).unwrap();
+    assert!(!tiles.is_empty());
+    let failed = Map::new();
+    for t in &tiles {
+        let url = t["url"].as_str().unwrap();
+        files.delete(&url.into());
+        failed.set(&url.into(), &"HTTP 404".into());
+    }
+    let e = uavloc::web::run::run_scene(
+        &text,
+        files.clone(),
+        failed.clone(),
+        JsValue::UNDEFINED,
+        Function::new_no_args(""),
+    )
+    .await
+    .unwrap_err()
+    .as_string()
+    .unwrap();
+    assert!(e.contains("gallery.url") && e.contains("HTTP 404"), "{e}");
+    // A frame that does not decode is named.
+    files.set(
+        &"frames/003.jpg".into(),
+        &Uint8Array::from(&b"not a jpeg"[..]),
+    );
+    let e = uavloc::web::run::run_scene(
+        &text,
+        files.clone(),
+        failed.clone(),
+        JsValue::UNDEFINED,
+        Function::new_no_args(""),
+    )
+    .await
+    .unwrap_err()
+    .as_string()
+    .unwrap();
+    assert!(
+        e.contains("frames[3].image") && e.contains("frames/003.jpg"),
+        "{e}"
+    );
+    // A zip without scene.json.
+    let e = uavloc::web::unzip_scene(b"PK\x05\x06\0\0\0\0\0\0\0\0\0\0\0\0\0\0\0\0\0\0", "x.zip")
+        .unwrap_err()
+        .as_string()
+        .unwrap();
+    assert!(e.starts_with("x.zip:"), "{e}");
+}

@@ -1,0 +1,71 @@
+// The pipeline's Web Worker: fetches the gallery's XYZ tiles (concurrency limit, timeout,
+// retries; failed tiles are reported and the run goes on with what arrived), then runs the
+// wasm pipeline, posting progress. The page cancels by terminating the worker.
+import init, { xyzTiles, runScene } from "../pkg/uavloc.js";
+
+const CONCURRENCY = 6;
+const TIMEOUT_MS = 15000;
+const RETRIES = 2;
+
+const ready = init().then(() => postMessage({ kind: "ready" }));
+
+async function fetchTile(url) {
+  let last = "";
+  for (let attempt = 0; attempt <= RETRIES; attempt++) {
+    const ctrl = new AbortController();
+    const timer = setTimeout(() => ctrl.abort(), TIMEOUT_MS);
+    try {
+      const r = await fetch(url, { signal: ctrl.signal });
+      if (r.ok) return new Uint8Array(await r.arrayBuffer());
+      last = `HTTP ${r.status}`;
+      if (r.status === 404 || r.status === 403) break; // Retrying will not help.
+    } catch (e) {
+      last = e.name === "AbortError" ? `no answer in ${TIMEOUT_MS / 1000} s` : String(e.message || e);
+    } finally {
+      clearTimeout(timer);
+    }
+    await new Promise((res) => setTimeout(res, 300 * 2 ** attempt));
+  }
+  throw new Error(last);
+}
+
+// Fills `files` with every tile the scene needs that it does not hold; returns url -> why.
+async function fetchTiles(sceneJson, files, base) {
+  const todo = xyzTiles(sceneJson).filter((t) => !files.has(t.url));
+  const failed = new Map();
+  let done = 0;
+  const next = async () => {
+    while (todo.length) {
+      const t = todo.pop();
+      const remote = /^https?:\/\//.test(t.url);
+      try {
+        if (!remote && base === null) throw new Error("not among the scene's files");
+        files.set(t.url, await fetchTile(remote ? t.url : new URL(t.url, base).href));
+      } catch (e) {
+        failed.set(t.url, e.message);
+      }
+      done++;
+      postMessage({ kind: "progress", stage: `satellite tiles ${done}/${done + todo.length}` + (failed.size ? ` (${failed.size} failed)` : ""), share: 0 });
+    }
+  };
+  await Promise.all(Array.from({ length: CONCURRENCY }, next));
+  if (failed.size) {
+    const first = [...failed].slice(0, 3).map(([u, why]) => `${u}: ${why}`).join("; ");
+    postMessage({ kind: "warning", text: `${failed.size} satellite tiles could not be fetched and are left black (${first}${failed.size > 3 ? "; …" : ""})` });
+  }
+  return failed;
+}
+
+onmessage = async (e) => {
+  const m = e.data;
+  if (m.kind !== "run") return;
+  try {
+    await ready;
+    const t0 = performance.now();
+    const failed = await fetchTiles(m.sceneJson, m.files, m.base);
+    const page = await runScene(m.sceneJson, m.files, failed, m.options, (stage, share) => postMessage({ kind: "progress", stage, share }));
+    postMessage({ kind: "done", page, ms: performance.now() - t0 });
+  } catch (err) {
+    postMessage({ kind: "error", text: String(err.message || err) });
+  }
+};
