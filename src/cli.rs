@@ -184,10 +184,15 @@ enum Command {
         /// Satellite candidates `images` [K,3,H',W'] for the satellite-wise path.
         #[arg(long)]
         satellites: Option<PathBuf>,
+        /// The outputs (safetensors); needed unless --bench-k.
         #[arg(long)]
-        out: PathBuf,
+        out: Option<PathBuf>,
         #[arg(long, value_enum, default_value_t = Backend::Flex)]
         backend: Backend,
+        /// Instead of writing outputs: time the satellite-wise path against VGGT on all frames
+        /// together for K = 1..N random candidates (with --images giving the UAV frames).
+        #[arg(long)]
+        bench_k: Option<usize>,
     },
     /// Serve the web app (index.html, www/, pkg/) and a scene folder under /scene/ on loopback;
     /// open the printed URL. The demo button runs the scene's scene-xyz.json.
@@ -701,6 +706,7 @@ fn run(cli: Cli) -> Result<()> {
             satellites,
             out,
             backend,
+            bench_k,
         } => {
             use crate::vggt::{Vggt, VggtConfig, io};
             let read = |p: &PathBuf| std::fs::read(p).with_context(|| p.display().to_string());
@@ -732,6 +738,25 @@ fn run(cli: Cli) -> Result<()> {
                     &device,
                 )?),
                 None => None,
+            };
+            if let Some(n) = bench_k {
+                let [s, _, h, w] = imgs.dims();
+                anyhow::ensure!(
+                    h == w,
+                    "--bench-k uses square frames; {images:?} is {h}×{w}"
+                );
+                let ks: Vec<usize> = (1..=n).collect();
+                let rows = crate::vggt::bench::satwise_scaling(&model, s, h, &ks, &device)?;
+                println!(
+                    "VGGT on {name}, {s} UAV frames of {h}×{w}: K, satellite-wise ms, joint ms"
+                );
+                for r in rows {
+                    println!("  {:>3} {:>10.1} {:>10.1}", r.k, r.satwise_ms, r.joint_ms);
+                }
+                return Ok(());
+            }
+            let Some(out) = out else {
+                bail!("--out FILE is needed (where the outputs go)");
             };
             let t = web_time::Instant::now();
             let tensors = io::run(&model, imgs, sats)?;

@@ -79,33 +79,45 @@ pub fn geojson(r: &LocResult) -> serde_json::Value {
     serde_json::json!({"type": "FeatureCollection", "features": features})
 }
 
-/// The answer's ranking: the top-K candidates by their validation score (the chosen one first),
-/// then the rest of the gallery by retrieval similarity, at least 10 entries (or all tiles).
+/// The answer's ranking: first the tiles under the estimated look point, nearest centre first
+/// (score: that distance in metres, negated), then the top-K candidates by their validation
+/// score (the chosen one first), then the rest of the gallery by retrieval similarity; at least
+/// 10 entries (or all tiles).
 fn ranked(l: &Localization, tiles: &[GalleryTile]) -> Vec<Ranked> {
+    let mut out: Vec<(usize, f64)> = Vec::new();
+    if let Some(p) = l.look_point {
+        let mut under: Vec<(usize, f64)> = tiles
+            .iter()
+            .enumerate()
+            .filter_map(|(i, t)| {
+                let (e, n) = crate::geo::east_north(t.geo.center, p);
+                let (hw, hh) = (
+                    f64::from(t.geo.width) * t.geo.meters_per_pixel / 2.0,
+                    f64::from(t.geo.height) * t.geo.meters_per_pixel / 2.0,
+                );
+                (e.abs() <= hw && n.abs() <= hh).then_some((i, -e.hypot(n)))
+            })
+            .collect();
+        under.sort_by(|a, b| b.1.total_cmp(&a.1));
+        out.extend(under);
+    }
     let mut top: Vec<&crate::localize::Candidate> = l.candidates.iter().collect();
     top.sort_by(|a, b| b.score.total_cmp(&a.score));
     if let Some(c) = l.chosen.map(|k| &l.candidates[k]) {
         top.retain(|t| t.tile != c.tile);
         top.insert(0, c);
     }
-    let mut out: Vec<Ranked> = top
-        .iter()
-        .map(|c| Ranked {
-            tile_id: tiles[c.tile].id.clone(),
-            score: c.score,
-        })
-        .collect();
-    let rest = l
-        .ranking
-        .iter()
-        .filter(|(i, _)| !l.candidates.iter().any(|c| c.tile == *i));
-    for &(i, s) in rest.take(10usize.saturating_sub(out.len())) {
-        out.push(Ranked {
+    out.extend(top.iter().map(|c| (c.tile, c.score)));
+    out.extend(l.ranking.iter().map(|&(i, s)| (i, f64::from(s))));
+    let mut seen = vec![false; tiles.len()];
+    out.retain(|(i, _)| !std::mem::replace(&mut seen[*i], true));
+    out.truncate(out.len().min(10.max(l.candidates.len())));
+    out.into_iter()
+        .map(|(i, score)| Ranked {
             tile_id: tiles[i].id.clone(),
-            score: f64::from(s),
-        });
-    }
-    out
+            score,
+        })
+        .collect()
 }
 
 /// The trajectory as CSV, one row per frame: `frame,image,lat,lon,heading_deg,confidence,error`

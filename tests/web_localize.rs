@@ -43,23 +43,27 @@ async fn the_demo_scene_is_localized_in_the_browser() {
         .await
         .unwrap_or_else(|e| panic!("runScene: {e:?}"));
     log(&format!("runScene in {:.1} s", t.elapsed().as_secs_f64()));
-    let v: serde_json::Value = serde_wasm_bindgen::from_value(page.clone()).unwrap();
-    let m = &v["metrics"];
+    // The page's JSON fields (the images beside them are Uint8Arrays).
+    let field = |k: &str| -> serde_json::Value {
+        serde_wasm_bindgen::from_value(js_sys::Reflect::get(&page, &k.into()).unwrap()).unwrap()
+    };
+    let m = &field("metrics");
     log(&format!("metrics: {m}"));
-    log(&format!("timings: {}", v["result"]["timings_ms"]));
+    log(&format!("timings: {}", field("result")["timings_ms"]));
     assert_eq!(m["r@1"], 1.0, "{m}");
     assert!(m["gpe_m"]["median"].as_f64().unwrap() <= 3.0, "{m}");
     assert!(m["he_deg"]["median"].as_f64().unwrap() <= 2.0, "{m}");
     assert!(m["msr"]["10"].as_f64().unwrap() >= 0.95, "{m}");
     // What the page draws: K candidates with one chosen, the BEV and its overlay.
-    let cands = v["candidates"].as_array().unwrap();
+    let cands = field("candidates");
+    let cands = cands.as_array().unwrap();
     assert_eq!(cands.len(), 10);
     assert_eq!(cands.iter().filter(|c| c["chosen"] == true).count(), 1);
     for key in ["bev_png", "overlay_png"] {
         let b = js_sys::Reflect::get(&page, &key.into()).unwrap();
         assert!(Uint8Array::new(&b).length() > 1000, "{key}");
     }
-    assert!(v["csv"].as_str().unwrap().lines().count() == 17);
+    assert_eq!(field("csv").as_str().unwrap().lines().count(), 17);
 }
 
 #[wasm_bindgen_test]

@@ -71,8 +71,9 @@ function setClip(sceneJson, files, base, label) {
   $("clip-info").textContent = `${label}: ${scene.frames.length} frames, gallery ${gallery}` +
     (scene.ground_truth ? ", with ground truth" : "");
   if (g.kind === "xyz") {
-    const url = g.url.includes("://") || base === null ? g.url : new URL(g.url, base).href;
-    initMap("map", url, g.zoom, (g.bbox.north + g.bbox.south) / 2, (g.bbox.east + g.bbox.west) / 2, g.zoom - 2);
+    // Concatenated, not new URL(): that would percent-encode the template's braces.
+    const url = g.url.includes("://") || base === null ? g.url : base + g.url;
+    initMap("map", url, g.zoom, g.bbox, (g.bbox.north + g.bbox.south) / 2, (g.bbox.east + g.bbox.west) / 2, g.zoom - 2);
   }
   setRunning(false);
   return true;
@@ -112,16 +113,23 @@ async function sceneFromFiles(list) {
   return { sceneJson, files };
 }
 
+// The tile URL template: http(s):// or relative to this page, with {z}, {x} and {y}.
+function checkedUrl() {
+  const url = $("xyz-url").value.trim();
+  if (!/^https?:\/\//.test(url) && (url.includes(":") || url.startsWith("/") || url.startsWith("\\"))) {
+    throw new Error("the XYZ URL must be http(s):// or relative to this page");
+  }
+  if (!["{z}", "{x}", "{y}"].every((k) => url.includes(k))) throw new Error("the XYZ URL needs {z}, {x} and {y}");
+  return url;
+}
+
 function satelliteForm() {
   const num = (id) => Number($(id).value);
   const bbox = { west: num("bb-w"), south: num("bb-s"), east: num("bb-e"), north: num("bb-n") };
   if (["bb-w", "bb-s", "bb-e", "bb-n"].some((id) => $(id).value === "")) {
     throw new Error("set the search area (W, S, E, N) or press “Use the map view as search area”");
   }
-  const url = $("xyz-url").value.trim();
-  if (!/^https?:\/\//.test(url) && (url.includes(":") || url.startsWith("/") || url.startsWith("//"))) {
-    throw new Error("the XYZ URL must be http(s):// or relative to this page");
-  }
+  const url = checkedUrl();
   return { kind: "xyz", url, zoom: num("xyz-zoom"), bbox, crop_px: num("xyz-crop"), stride_px: num("xyz-stride") };
 }
 
@@ -191,6 +199,7 @@ function run() {
   if (!worker) newWorker();
   setRunning(true);
   setStage("starting…", 0);
+  document.body.dataset.run = "running";
   const options = { top_k: Number($("top-k").value), refine: Number($("refine").value), validation: $("validation").value };
   // Copies: the page keeps its own files for thumbnails and reruns.
   const files = new Map([...current.files].map(([k, v]) => [k, v.slice()]));
@@ -205,10 +214,12 @@ function onWorker(m) {
     message(m.text);
     setStage("failed", 0);
     setRunning(false);
+    document.body.dataset.run = "failed";
   } else if (m.kind === "done") {
     setRunning(false);
-    setStage(`done in ${(m.ms / 1000).toFixed(1)} s`, 1);
+    setStage(`finished in ${(m.ms / 1000).toFixed(1)} s`, 1);
     showPage(m.page);
+    document.body.dataset.run = "finished";
   }
 }
 
@@ -248,7 +259,11 @@ function showPage(p) {
   } else bev.hidden = true;
   const list = $("candidates");
   list.replaceChildren();
-  p.candidates.forEach((c, i) => {
+  // The chosen candidate first, then by validation score.
+  const order = p.candidates.map((c, i) => i).sort((a, b) =>
+    (p.candidates[b].chosen - p.candidates[a].chosen) || (p.candidates[b].score - p.candidates[a].score));
+  order.forEach((i) => {
+    const c = p.candidates[i];
     const li = document.createElement("li");
     if (c.chosen) li.className = "chosen";
     const img = document.createElement("img");
@@ -302,10 +317,18 @@ function guard(f) {
 
 async function main() {
   await init();
-  $("device").textContent = `uavloc ${version()}`;
+  newWorker();
   $("attribution").textContent = `Satellite: ${$("xyz-attr").value}`;
   $("xyz-attr").addEventListener("input", () => { $("attribution").textContent = `Satellite: ${$("xyz-attr").value}`; });
-  initMap("map", $("xyz-url").value, 19, 0, 0, 2);
+  // Start on the demo scene's area when it is served (its tiles exist only there).
+  const demo = await fetch(DEMO_BASE + "scene-xyz.json").then((r) => (r.ok ? r.text() : null)).catch(() => null);
+  const g = demo ? parseScene(demo).gallery : null;
+  if (g && g.kind === "xyz") {
+    initMap("map", new URL(DEMO_BASE, location.href).href + g.url, g.zoom, g.bbox,
+      (g.bbox.north + g.bbox.south) / 2, (g.bbox.east + g.bbox.west) / 2, g.zoom - 3);
+  } else {
+    initMap("map", $("xyz-url").value, 19, null, 0, 0, 2);
+  }
   $("demo").addEventListener("click", guard(async () => { if (await loadDemo()) run(); }));
   $("run").addEventListener("click", guard(run));
   $("cancel").addEventListener("click", () => {
@@ -329,12 +352,14 @@ async function main() {
     $("bb-s").value = b.south.toFixed(6);
     $("bb-e").value = b.east.toFixed(6);
     $("bb-n").value = b.north.toFixed(6);
-    initMap("map", $("xyz-url").value.trim(), Number($("xyz-zoom").value), 0, 0, 0);
+  }));
+  $("xyz-url").addEventListener("change", guard(() => {
+    initMap("map", checkedUrl(), Number($("xyz-zoom").value), null, NaN, NaN, 0);
   }));
   $("export-json").addEventListener("click", () => download("result.json", JSON.stringify(lastPage.result, null, 2), "application/json"));
   $("export-geojson").addEventListener("click", () => download("trajectory.geojson", JSON.stringify(lastPage.geojson, null, 2), "application/geo+json"));
   $("export-csv").addEventListener("click", () => download("trajectory.csv", lastPage.csv, "text/csv"));
-  newWorker();
+  $("device").textContent = `uavloc ${version()}`;
 }
 
 main().catch((e) => { $("device").textContent = `uavloc failed to start: ${e}`; });

@@ -27,8 +27,9 @@ pub struct GroundFit {
     pub threshold: f64,
 }
 
-/// Planes must hold at least this share of the points to be called the ground.
-pub const MIN_INLIER_SHARE: f64 = 0.15;
+/// Planes must hold at least this share of the points to be called the ground (flyovers that
+/// see many facades hold 12–15 %).
+pub const MIN_INLIER_SHARE: f64 = 0.10;
 
 /// Fits the ground plane to `points` (local units) seen from camera centres `cameras`.
 pub fn fit(

@@ -78,6 +78,8 @@ pub struct Localization {
     /// In [0, 1]: the chosen alignment's correlation strength times `agreement` (0.5 when
     /// unknown).
     pub confidence: f64,
+    /// Where the clip looks on average: the optical axes' mean ground intersection.
+    pub look_point: Option<crate::geo::LatLon>,
     /// The share of other candidate tiles covering the chosen place that agree with it
     /// ([`validate::consensus`]); `None` when no other tile covers it.
     pub agreement: Option<f64>,
@@ -304,6 +306,11 @@ pub fn localize(
             .iter()
             .map(|fr| fr.camera_to_world.map(|p| locate(&p, f, &a, &g)))
             .collect();
+        let look_point = look_point(rec, &fit.plane).map(|p| {
+            let ([x, y], _) = f.to_px(&p);
+            let (e, n) = g.east_north(a.apply([x, y]));
+            crate::geo::from_east_north(g.center, e, n)
+        });
         let peak = peaks[ci];
         // Confirmation: also align the (up to 3) other gallery tiles that cover the chosen place.
         let mut placements: Vec<_> = cands
@@ -386,12 +393,28 @@ pub fn localize(
             frames,
             confidence,
             agreement,
+            look_point,
             bev,
             bev_to_tile,
             warnings,
             timings_ms: timings,
         });
     }
+}
+
+/// The mean of the registered cameras' optical-axis intersections with the ground plane.
+fn look_point(rec: &Reconstruction, plane: &ground::Plane) -> Option<Vector3<f64>> {
+    let hits: Vec<Vector3<f64>> = rec
+        .frames
+        .iter()
+        .filter_map(|f| {
+            let p = f.camera_to_world?;
+            let d = p.r.column(2).into_owned();
+            let down = -plane.normal.dot(&d);
+            (down > 1e-3).then(|| p.t + d * (plane.height(&p.t) / down))
+        })
+        .collect();
+    (!hits.is_empty()).then(|| hits.iter().sum::<Vector3<f64>>() / hits.len() as f64)
 }
 
 /// Up to `n` tiles not in `taken` whose footprint holds `point` (metres east/north of `origin`)

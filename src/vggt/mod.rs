@@ -5,6 +5,7 @@
 //! Nothing reads tensors back, so the forward passes are synchronous on every backend.
 
 pub mod aggregator;
+pub mod bench;
 pub mod camera_head;
 pub mod config;
 pub mod dinov2;

@@ -22,6 +22,13 @@ extern "C" {
     fn layers_control(base: &JsValue, overlays: &JsValue) -> Control;
 }
 
+/// `layer.bindTooltip(content)` with an element (the crate's `bind_tooltip_with_content` calls
+/// a method Leaflet does not have).
+fn bind_tooltip(layer: &JsValue, content: &JsValue) -> Result<(), JsValue> {
+    let f: js_sys::Function = Reflect::get(layer, &"bindTooltip".into())?.dyn_into()?;
+    f.call1(layer, content).map(|_| ())
+}
+
 /// What the page hands over to draw.
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -83,27 +90,37 @@ thread_local! {
 }
 
 /// Creates the map in element `id` (once; later calls change the satellite layer) with the XYZ
-/// `satellite_url` template, viewing `lat`/`lon` at `zoom`.
+/// `satellite_url` template (native up to `max_zoom`, requested only inside `bounds`, a
+/// `{west, south, east, north}` or null), viewing `lat`/`lon` at `zoom` (NaN: keep the view).
 #[wasm_bindgen(js_name = initMap)]
 pub fn init_map(
     id: &str,
     satellite_url: &str,
     max_zoom: f64,
+    bounds: JsValue,
     lat: f64,
     lon: f64,
     zoom: f64,
 ) -> Result<(), JsValue> {
+    let bounds: Option<BBox> = serde_wasm_bindgen::from_value(bounds)
+        .map_err(|e| JsValue::from_str(&format!("map bounds: {e}")))?;
     STATE.with(|st| {
         let mut st = st.borrow_mut();
         let opts = TileLayerOptions::new();
-        opts.set_max_zoom(max_zoom);
+        opts.set_max_zoom(24.0);
         opts.set_max_native_zoom(max_zoom);
+        if let Some(b) = &bounds {
+            opts.set_bounds(latlng_bounds(b));
+        }
         let satellite = TileLayer::new_options(satellite_url, &opts);
         match st.as_mut() {
             Some(s) => {
                 s.map.remove_layer(&s.satellite);
                 satellite.add_to(&s.map);
                 s.satellite = satellite;
+                if lat.is_finite() && lon.is_finite() {
+                    s.map.set_view(&LatLng::new(lat, lon), zoom);
+                }
             }
             None => {
                 let mo = MapOptions::new();
@@ -249,10 +266,8 @@ fn candidates(list: &[CandidateView], extent: &mut Option<BBox>) -> Result<Layer
         grow(extent, c.bounds.south, c.bounds.west);
         grow(extent, c.bounds.north, c.bounds.east);
         let r = Rectangle::new_with_options(&b, &o);
-        r.bind_tooltip_with_content(
-            &text_card(&[format!("#{} tile {} — score {:.3}", c.rank, c.id, c.score)])?.into(),
-            &JsValue::UNDEFINED,
-        );
+        let card = text_card(&[format!("#{} tile {} — score {:.3}", c.rank, c.id, c.score)])?;
+        bind_tooltip(&r, &card.into())?;
         g.add_layer(&r);
     }
     Ok(g)
@@ -351,7 +366,7 @@ fn trajectory(frames: &[FrameView], extent: &mut Option<BBox>) -> Result<LayerGr
             img.set_class_name("uavloc-thumb");
             card.prepend_with_node_1(&img)?;
         }
-        m.bind_tooltip_with_content(&card.into(), &JsValue::UNDEFINED);
+        bind_tooltip(&m, &card.into())?;
         g.add_layer(&m);
     }
     Ok(g)

@@ -20,7 +20,7 @@ function fail(msg) {
   process.exitCode = 1;
 }
 
-const server = spawn(bin, ["serve", "--port", "0", "--scene", sceneDir], { stdio: ["ignore", "pipe", "inherit"] });
+const server = spawn(bin, ["serve", "--port", "0", "--scene", sceneDir], { stdio: ["ignore", "pipe", "inherit"], detached: true });
 const url = await new Promise((resolve, reject) => {
   let out = "";
   server.stdout.on("data", (d) => {
@@ -36,24 +36,27 @@ console.log(`e2e: app at ${url}`);
 const browser = await chromium.launch({
   executablePath: process.env.CHROMIUM || "/usr/bin/chromium",
   args: ["--no-sandbox", "--enable-unsafe-webgpu"],
+  // A hang-up of the calling terminal must not close the browser mid-run.
+  handleSIGHUP: false,
 });
 try {
   const page = await browser.newPage({ viewport: { width: 1400, height: 1000 } });
   const consoleErrors = [];
   page.on("console", (m) => { if (m.type() === "error") consoleErrors.push(m.text()); });
   page.on("pageerror", (e) => consoleErrors.push(String(e)));
+  page.on("crash", () => console.error("e2e: the page crashed"));
+  if (process.env.UAVLOC_E2E_VERBOSE) page.on("console", (m) => console.log(`page: ${m.type()}: ${m.text()}`));
   await page.goto(url);
   await page.waitForFunction(() => document.getElementById("device").textContent.includes("uavloc"));
   const t0 = Date.now();
   await page.click("#demo");
-  await page.waitForFunction(() => {
-    const s = document.getElementById("stage").textContent;
-    return s.startsWith("done") || s === "failed" || document.querySelector("#messages .error");
-  }, null, { timeout: RUN_TIMEOUT_MS, polling: 1000 });
+  // The page marks the end of a run on <body data-run="finished|failed">.
+  await page.waitForFunction(() => ["finished", "failed"].includes(document.body.dataset.run),
+    null, { timeout: RUN_TIMEOUT_MS, polling: 1000 });
   const stage = await page.textContent("#stage");
   console.log(`e2e: demo run: "${stage}" after ${((Date.now() - t0) / 1000).toFixed(1)} s`);
   const errors = await page.$$eval("#messages .error", (l) => l.map((e) => e.textContent));
-  if (!stage.startsWith("done")) fail(`the demo did not finish: ${stage} ${errors.join(" | ")}`);
+  if (!stage.startsWith("finished")) fail(`the demo did not finish: ${stage} ${errors.join(" | ")}`);
   const frames = await page.$$eval(".uavloc-frame", (l) => l.length);
   const cands = await page.$$eval(".uavloc-candidate", (l) => l.length);
   const chosen = await page.$$eval(".uavloc-candidate.chosen", (l) => l.length);
