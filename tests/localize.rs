@@ -37,7 +37,8 @@ fn score(s: &scene::LoadedScene, r: &LocResult) -> serde_json::Value {
     metrics::aggregate(&[metrics::score(&s.scene, &s.footprints, r, "result.json").unwrap()])
 }
 
-/// The orbit meets the targets; flyovers do not yet (see the README's table).
+/// The orbit meets the targets, with a confidence that drops when the site is removed
+/// from the gallery; flyovers often miss (see the README's table).
 #[test]
 fn orbit_is_localized_within_the_targets() {
     let cache = tempfile::tempdir().unwrap();
@@ -63,5 +64,29 @@ fn orbit_is_localized_within_the_targets() {
         assert!(m["gpe_m"]["median"].as_f64().unwrap() <= 3.0);
         assert!(m["he_deg"]["median"].as_f64().unwrap() <= 2.0);
         assert!(m["msr"]["10"].as_f64().unwrap() >= 0.95);
+        let found = r.localization.as_ref().unwrap().confidence;
+
+        // The same clip against only the distractor towns' tiles: the answer must say that it
+        // is unsure (a low confidence and a warning), not be a confident wrong place.
+        let mut other = s.scene.clone();
+        if let scene::Gallery::Tiles { tiles } = &mut other.gallery {
+            tiles.retain(|t| t.id.starts_with('d'));
+        }
+        other.ground_truth = None;
+        std::fs::write(dir.path().join("nosite.json"), other.to_json()).unwrap();
+        let s2 = scene::load(&dir.path().join("nosite.json")).unwrap();
+        let r2 = run(&s2, cache.path());
+        let absent = r2.localization.as_ref().map_or(0.0, |l| l.confidence);
+        println!(
+            "confidence {found:.2} with the site, {absent:.2} without; warnings {:?}",
+            r2.warnings
+        );
+        assert!(found >= 0.3, "{found}");
+        assert!(absent < 0.3, "{absent}");
+        assert!(
+            r2.warnings.iter().any(|w| w.contains("low confidence")),
+            "{:?}",
+            r2.warnings
+        );
     }
 }

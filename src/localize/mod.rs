@@ -25,6 +25,13 @@ pub struct GalleryTile {
     pub geo: TileGeo,
 }
 
+/// Alignment correlations (masked NCC of gradients) at and below which a placement is taken as
+/// unsupported, and from which it is taken as certain. Observed on the standard suite and the
+/// demo scene: right placements 0.61–0.79, wrong ones (or a site missing from the gallery)
+/// 0.23–0.46 (README, "Confidence").
+const PEAK_UNSURE: f64 = 0.45;
+const PEAK_SURE: f64 = 0.65;
+
 /// Options of the localizer; the defaults are the method's.
 #[derive(Debug, Clone)]
 pub struct LocalizeOptions {
@@ -75,8 +82,8 @@ pub struct Localization {
     pub chosen: Option<usize>,
     /// Per frame of the reconstruction.
     pub frames: Vec<Option<AbsolutePose>>,
-    /// In [0, 1]: the chosen alignment's correlation strength times `agreement` (0.5 when
-    /// unknown).
+    /// In [0, 1]: the chosen alignment's correlation strength (between `PEAK_UNSURE` and
+    /// `PEAK_SURE`) times `0.5 + 0.5 · agreement` (agreement 0.5 when unknown).
     pub confidence: f64,
     /// Where the clip looks on average: the optical axes' mean ground intersection.
     pub look_point: Option<crate::geo::LatLon>,
@@ -368,8 +375,8 @@ pub fn localize(
         // Absolute evidence only (the softmax is relative to whatever else was retrieved): how
         // well the chosen tile correlates, and whether the other tiles covering that point put
         // the BEV in the same place.
-        let strength = ((peak - 0.1) / 0.3).clamp(0.0, 1.0);
-        let confidence = strength * agreement.unwrap_or(0.5);
+        let strength = ((peak - PEAK_UNSURE) / (PEAK_SURE - PEAK_UNSURE)).clamp(0.0, 1.0);
+        let confidence = strength * (0.5 + 0.5 * agreement.unwrap_or(0.5));
         if confidence < 0.3 {
             warnings.push(format!(
                 "low confidence {confidence:.2}: the best alignment (tile {}) correlates at {peak:.2} and {}; the site may not be in the gallery",
