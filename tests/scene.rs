@@ -299,7 +299,11 @@ fn the_format_spec_is_kept_in_step_with_shared() {
     let ours =
         std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/docs/SCENE_FORMAT.md"))
             .unwrap();
-    let shared = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/docs/SCENE_FORMAT.md");
+    let beside = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/docs/SCENE_FORMAT.md");
+    let shared = [beside, "/work/shared/docs/SCENE_FORMAT.md".into()]
+        .into_iter()
+        .find(|p| p.is_file())
+        .unwrap_or_else(|| "../shared/docs/SCENE_FORMAT.md".into());
     match std::fs::read_to_string(&shared) {
         Ok(s) => assert_eq!(
             ours,

@@ -6,14 +6,28 @@ use burn::tensor::{Device, Tensor, TensorData};
 use safetensors::{Dtype, SafeTensors, tensor::TensorView};
 use uavloc::vggt::{Vggt, VggtConfig};
 
-const FIXTURE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/fixtures/vggt-tiny");
+/// The fixture folder: `$UAVLOC_SHARED/fixtures/vggt-tiny`, else `../shared` beside the crate,
+/// else this machine's `/work/shared` (a clone elsewhere still finds it).
+fn fixture() -> std::path::PathBuf {
+    let candidates = [
+        std::env::var_os("UAVLOC_SHARED").map(std::path::PathBuf::from),
+        Some(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared")),
+        Some("/work/shared".into()),
+    ];
+    candidates
+        .into_iter()
+        .flatten()
+        .map(|d| d.join("fixtures/vggt-tiny"))
+        .find(|d| d.join("config.json").is_file())
+        .expect("the vggt-tiny fixture: set UAVLOC_SHARED to the shared folder")
+}
 /// Absolute tolerance of depth, points, confidences and cameras (fixture README).
 const ABS_TOL: f32 = 1e-4;
 /// Token tolerance, relative to the tensor's largest absolute value (fixture README).
 const TOKEN_REL_TOL: f32 = 1e-3;
 
 fn read(name: &str) -> Vec<u8> {
-    std::fs::read(format!("{FIXTURE}/{name}")).expect("fixture file")
+    std::fs::read(fixture().join(name)).expect("fixture file")
 }
 
 fn config() -> VggtConfig {
