@@ -289,6 +289,17 @@ fn synth_cameras(s: &scene::LoadedScene) -> Option<Vec<crate::reconstruct::Pose>
         .collect()
 }
 
+/// The burn device of a `--backend` and the adapter's name.
+fn device_of(backend: Backend) -> Result<(burn::tensor::Device, String)> {
+    Ok(match backend {
+        Backend::Wgpu => {
+            let w = gpu::wgpu_native().map_err(|e| anyhow::anyhow!("no wgpu adapter: {e}"))?;
+            (w.device, w.adapter)
+        }
+        Backend::Flex | Backend::Ndarray => (gpu::cpu(), "CPU (flex)".to_string()),
+    })
+}
+
 /// Loads VGGT from a weights file with a config file (or VGGT-1B's).
 fn load_vggt(
     config: Option<&PathBuf>,
@@ -712,14 +723,7 @@ fn run(cli: Cli) -> Result<()> {
             let read = |p: &PathBuf| std::fs::read(p).with_context(|| p.display().to_string());
             let label =
                 |p: &PathBuf, e: crate::vggt::VggtError| anyhow::anyhow!("{}: {e}", p.display());
-            let (device, name) = match backend {
-                Backend::Wgpu => {
-                    let w =
-                        gpu::wgpu_native().map_err(|e| anyhow::anyhow!("no wgpu adapter: {e}"))?;
-                    (w.device, w.adapter)
-                }
-                Backend::Flex | Backend::Ndarray => (gpu::cpu(), "CPU (flex)".to_string()),
-            };
+            let (device, name) = device_of(backend)?;
             let text =
                 String::from_utf8(read(&config)?).with_context(|| config.display().to_string())?;
             let cfg = VggtConfig::from_json(&text).map_err(|e| label(&config, e))?;
@@ -796,14 +800,7 @@ fn run(cli: Cli) -> Result<()> {
             .map_err(anyhow::Error::msg)?;
         }
         Command::Device { backend } => {
-            let (device, name) = match backend {
-                Backend::Wgpu => {
-                    let w =
-                        gpu::wgpu_native().map_err(|e| anyhow::anyhow!("no wgpu adapter: {e}"))?;
-                    (w.device, w.adapter)
-                }
-                Backend::Flex | Backend::Ndarray => (gpu::cpu(), "CPU (flex)".to_string()),
-            };
+            let (device, name) = device_of(backend)?;
             let got = pollster::block_on(gpu::selftest(&device)).map_err(anyhow::Error::msg)?;
             let want = gpu::selftest_expected();
             let ok = got

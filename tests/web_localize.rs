@@ -66,6 +66,19 @@ async fn the_demo_scene_is_localized_in_the_browser() {
     assert_eq!(field("csv").as_str().unwrap().lines().count(), 17);
 }
 
+/// `runScene`'s error message (it must fail).
+async fn run_err(text: &str, files: &Map, failed: &Map) -> String {
+    let r = uavloc::web::run::run_scene(
+        text,
+        files.clone(),
+        failed.clone(),
+        JsValue::UNDEFINED,
+        Function::new_no_args(""),
+    )
+    .await;
+    r.unwrap_err().as_string().unwrap()
+}
+
 #[wasm_bindgen_test]
 async fn bad_input_is_named() {
     let (text, files) = demo();
@@ -79,34 +92,14 @@ async fn bad_input_is_named() {
         files.delete(&url.into());
         failed.set(&url.into(), &"HTTP 404".into());
     }
-    let e = uavloc::web::run::run_scene(
-        &text,
-        files.clone(),
-        failed.clone(),
-        JsValue::UNDEFINED,
-        Function::new_no_args(""),
-    )
-    .await
-    .unwrap_err()
-    .as_string()
-    .unwrap();
+    let e = run_err(&text, &files, &failed).await;
     assert!(e.contains("gallery.url") && e.contains("HTTP 404"), "{e}");
     // A frame that does not decode is named.
     files.set(
         &"frames/003.jpg".into(),
         &Uint8Array::from(&b"not a jpeg"[..]),
     );
-    let e = uavloc::web::run::run_scene(
-        &text,
-        files.clone(),
-        failed.clone(),
-        JsValue::UNDEFINED,
-        Function::new_no_args(""),
-    )
-    .await
-    .unwrap_err()
-    .as_string()
-    .unwrap();
+    let e = run_err(&text, &files, &failed).await;
     assert!(
         e.contains("frames[3].image") && e.contains("frames/003.jpg"),
         "{e}"
