@@ -122,6 +122,10 @@ pub struct SceneRow {
     pub variant: usize,
     pub score: Option<SceneScore>,
     pub confidence: Option<f64>,
+    /// The chosen alignment's correlation.
+    pub peak: Option<f64>,
+    /// The share of independent placements that agree with the chosen one.
+    pub agreement: Option<f64>,
     pub seconds: f64,
     pub error: Option<String>,
 }
@@ -157,6 +161,8 @@ pub fn run(
                     variant: k,
                     score: None,
                     confidence: None,
+                    peak: None,
+                    agreement: None,
                     seconds: rec_s,
                     error: Some(e.clone()),
                 },
@@ -174,6 +180,11 @@ pub fn run(
                         variant: k,
                         score: crate::metrics::score(&s.scene, &s.footprints, &r, "result").ok(),
                         confidence: loc.as_ref().ok().map(|l| l.confidence),
+                        peak: loc.as_ref().ok().and_then(|l| {
+                            let c = &l.candidates[l.chosen?];
+                            c.alignment.map(|a| f64::from(a.peak))
+                        }),
+                        agreement: loc.as_ref().ok().and_then(|l| l.agreement),
                         seconds: rec_s + t.elapsed().as_secs_f64(),
                         error: loc.err(),
                     }

@@ -612,7 +612,7 @@ fn run(cli: Cli) -> Result<()> {
                     let prepared = crate::bench::prepare(&cache, cfgs, &mut log)?;
                     let variants = crate::bench::variants(ablation, &LocalizeOptions::default());
                     println!(
-                        "scene                         variant               R@1   GPE med   HE med  MSR@10  conf   time"
+                        "scene                         variant               R@1   GPE med   HE med  MSR@10  peak agree  conf   time"
                     );
                     let rows = crate::bench::run(
                         &prepared,
@@ -629,13 +629,15 @@ fn run(cli: Cli) -> Result<()> {
                                     .map_or("—".into(), |x| format!("{x:.2}"))
                             };
                             println!(
-                                "  {:<28}{:<20}{:>5} {:>9} {:>8} {:>7} {:>5} {:>6.1} s{}",
+                                "  {:<28}{:<20}{:>5} {:>9} {:>8} {:>7} {:>5} {:>5} {:>5} {:>6.1} s{}",
                                 r.scene,
                                 v.name,
                                 m.as_ref().map_or("—".into(), |m| m["r@1"].to_string()),
                                 f("gpe_m", "median"),
                                 f("he_deg", "median"),
                                 f("msr", "10"),
+                                r.peak.map_or("—".into(), |c| format!("{c:.2}")),
+                                r.agreement.map_or("—".into(), |c| format!("{c:.2}")),
                                 r.confidence.map_or("—".into(), |c| format!("{c:.2}")),
                                 r.seconds,
                                 r.error
@@ -671,7 +673,15 @@ fn run(cli: Cli) -> Result<()> {
                             table.push(serde_json::json!({"variant": v.name, "scenes": kind, "scored": scores.len(), "of": n, "metrics": m}));
                         }
                     }
-                    summary = serde_json::json!(table);
+                    let per_scene: Vec<_> = rows
+                        .iter()
+                        .map(|r| serde_json::json!({
+                            "scene": r.scene, "variant": variants[r.variant].name,
+                            "score": r.score.as_ref().map(|s| metrics::aggregate(std::slice::from_ref(s))),
+                            "peak": r.peak, "agreement": r.agreement, "confidence": r.confidence, "seconds": r.seconds, "error": r.error,
+                        }))
+                        .collect();
+                    summary = serde_json::json!({"table": table, "rows": per_scene});
                     prepared
                         .into_iter()
                         .map(|p| serde_json::json!({"name": p.name, "dir": p.dir, "seconds": p.seconds, "cached": p.cached}))

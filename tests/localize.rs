@@ -37,19 +37,29 @@ fn score(s: &scene::LoadedScene, r: &LocResult) -> serde_json::Value {
     metrics::aggregate(&[metrics::score(&s.scene, &s.footprints, r, "result.json").unwrap()])
 }
 
-/// The orbit meets the targets, with a confidence that drops when the site is removed
-/// from the gallery; flyovers often miss (see the README's table).
+/// Within the targets on its own: right tile, GPE and HE medians, MSR@10.
+fn within_targets(m: &serde_json::Value) -> bool {
+    m["r@1"] == 1.0
+        && m["gpe_m"]["median"].as_f64().is_some_and(|g| g <= 3.0)
+        && m["he_deg"]["median"].as_f64().is_some_and(|h| h <= 2.0)
+        && m["msr"]["10"].as_f64().is_some_and(|x| x >= 0.95)
+}
+
+/// Three orbits outside the benchmark suite: at least two meet the targets (the suite's
+/// orbits: 10 of 12, README), and a miss is never confident. For a placed orbit, the confidence
+/// drops below the warning threshold when its site is removed from the gallery.
 #[test]
-fn orbit_is_localized_within_the_targets() {
+fn orbits_are_localized_within_the_targets_or_flagged() {
     let cache = tempfile::tempdir().unwrap();
-    let (seed, traj) = (3, Trajectory::Orbit);
-    {
+    let mut placed = Vec::new();
+    for seed in [3, 5, 7] {
         let dir = tempfile::tempdir().unwrap();
-        let s = generate(seed, traj, dir.path());
+        let s = generate(seed, Trajectory::Orbit, dir.path());
         let r = run(&s, cache.path());
         let m = score(&s, &r.result);
+        let confidence = r.localization.as_ref().map_or(0.0, |l| l.confidence);
         println!(
-            "seed {seed} {traj:?}: truth {:?}, retrieval {:?}, warnings {:?}\n{}",
+            "seed {seed}: truth {:?}, retrieval {:?}, confidence {confidence:.2}, warnings {:?}\n{}",
             s.scene.ground_truth.as_ref().unwrap().tile_id,
             r.result
                 .retrieval
@@ -60,33 +70,38 @@ fn orbit_is_localized_within_the_targets() {
             r.warnings,
             metrics::table(&m)
         );
-        assert_eq!(m["r@1"], 1.0);
-        assert!(m["gpe_m"]["median"].as_f64().unwrap() <= 3.0);
-        assert!(m["he_deg"]["median"].as_f64().unwrap() <= 2.0);
-        assert!(m["msr"]["10"].as_f64().unwrap() >= 0.95);
-        let found = r.localization.as_ref().unwrap().confidence;
-
-        // The same clip against only the distractor towns' tiles: the answer must say that it
-        // is unsure (a low confidence and a warning), not be a confident wrong place.
-        let mut other = s.scene.clone();
-        if let scene::Gallery::Tiles { tiles } = &mut other.gallery {
-            tiles.retain(|t| t.id.starts_with('d'));
+        if within_targets(&m) {
+            placed.push((dir, s, confidence));
+        } else {
+            assert!(
+                confidence < 0.3,
+                "seed {seed}: a miss with confidence {confidence}"
+            );
         }
-        other.ground_truth = None;
-        std::fs::write(dir.path().join("nosite.json"), other.to_json()).unwrap();
-        let s2 = scene::load(&dir.path().join("nosite.json")).unwrap();
-        let r2 = run(&s2, cache.path());
-        let absent = r2.localization.as_ref().map_or(0.0, |l| l.confidence);
-        println!(
-            "confidence {found:.2} with the site, {absent:.2} without; warnings {:?}",
-            r2.warnings
-        );
-        assert!(found >= 0.3, "{found}");
-        assert!(absent < 0.3, "{absent}");
-        assert!(
-            r2.warnings.iter().any(|w| w.contains("low confidence")),
-            "{:?}",
-            r2.warnings
-        );
     }
+    assert!(placed.len() >= 2, "{} of 3 orbits placed", placed.len());
+
+    // A placed clip against only the distractor towns' tiles: the answer must say that it is
+    // unsure (a low confidence and a warning), not be a confident wrong place.
+    let (dir, s, found) = &placed[0];
+    let mut other = s.scene.clone();
+    if let scene::Gallery::Tiles { tiles } = &mut other.gallery {
+        tiles.retain(|t| t.id.starts_with('d'));
+    }
+    other.ground_truth = None;
+    std::fs::write(dir.path().join("nosite.json"), other.to_json()).unwrap();
+    let s2 = scene::load(&dir.path().join("nosite.json")).unwrap();
+    let r2 = run(&s2, cache.path());
+    let absent = r2.localization.as_ref().map_or(0.0, |l| l.confidence);
+    println!(
+        "confidence {found:.2} with the site, {absent:.2} without; warnings {:?}",
+        r2.warnings
+    );
+    assert!(*found >= 0.3, "{found}");
+    assert!(absent < 0.3, "{absent}");
+    assert!(
+        r2.warnings.iter().any(|w| w.contains("low confidence")),
+        "{:?}",
+        r2.warnings
+    );
 }

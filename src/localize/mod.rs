@@ -25,12 +25,11 @@ pub struct GalleryTile {
     pub geo: TileGeo,
 }
 
-/// Alignment correlations (masked NCC of gradients) at and below which a placement is taken as
-/// unsupported, and from which it is taken as certain. Observed on the standard suite and the
-/// demo scene: right placements 0.61–0.79, wrong ones (or a site missing from the gallery)
-/// 0.23–0.46 (README, "Confidence").
-const PEAK_UNSURE: f64 = 0.45;
-const PEAK_SURE: f64 = 0.65;
+/// Alignment correlations (masked NCC of gradients) mapped to 0 and to 1 in the confidence.
+/// Observed on the standard suite: right placements 0.36–0.70, wrong ones 0.17–0.56, so the
+/// correlation only grades a placement that other evidence supports (README, "Confidence").
+const PEAK_UNSURE: f64 = 0.30;
+const PEAK_SURE: f64 = 0.55;
 
 /// Options of the localizer; the defaults are the method's.
 #[derive(Debug, Clone)]
@@ -82,8 +81,9 @@ pub struct Localization {
     pub chosen: Option<usize>,
     /// Per frame of the reconstruction.
     pub frames: Vec<Option<AbsolutePose>>,
-    /// In [0, 1]: the chosen alignment's correlation strength (between `PEAK_UNSURE` and
-    /// `PEAK_SURE`) times `0.5 + 0.5 · agreement` (agreement 0.5 when unknown).
+    /// In [0, 1]: the agreement of independent placements (0.5 when unknown) times
+    /// `0.5 + 0.5 · strength`, the chosen alignment's correlation between `PEAK_UNSURE` and
+    /// `PEAK_SURE`.
     pub confidence: f64,
     /// Where the clip looks on average: the optical axes' mean ground intersection.
     pub look_point: Option<crate::geo::LatLon>,
@@ -210,12 +210,12 @@ pub fn localize(
         ))?;
         let mut cands: Vec<(Candidate, BevFrame)> = crate::par::map(top.len(), |k| {
             let i = top[k];
-            // The retrieval's scale is rough: align under every altitude hypothesis (after
-            // refinement, the known scale) and keep the best correlation.
+            // The retrieval's scale is rough: align under the altitude hypotheses nearest to it
+            // (after refinement, the known scale) and keep the best correlation.
             let towards = north_up.as_ref().map_or(forward, |n| n.0.frame.north);
             let scales: Vec<f64> = match &north_up {
                 Some(n) => vec![n.1],
-                None => queries.iter().map(|q| q.0).collect(),
+                None => nearest_scales(&queries, best[i].1),
             };
             scales
                 .iter()
@@ -376,7 +376,7 @@ pub fn localize(
         // well the chosen tile correlates, and whether the other tiles covering that point put
         // the BEV in the same place.
         let strength = ((peak - PEAK_UNSURE) / (PEAK_SURE - PEAK_UNSURE)).clamp(0.0, 1.0);
-        let confidence = strength * (0.5 + 0.5 * agreement.unwrap_or(0.5));
+        let confidence = agreement.unwrap_or(0.5) * (0.5 + 0.5 * strength);
         if confidence < 0.3 {
             warnings.push(format!(
                 "low confidence {confidence:.2}: the best alignment (tile {}) correlates at {peak:.2} and {}; the site may not be in the gallery",
@@ -407,6 +407,17 @@ pub fn localize(
             timings_ms: timings,
         });
     }
+}
+
+/// Altitude hypotheses each candidate is aligned under: those nearest its retrieval's scale.
+const ALTITUDES_ALIGNED: usize = 5;
+
+/// The metres-per-unit hypotheses of `queries` nearest (in ratio) to `m`.
+fn nearest_scales(queries: &[(f64, Vec<Vec<f32>>)], m: f64) -> Vec<f64> {
+    let mut s: Vec<f64> = queries.iter().map(|q| q.0).collect();
+    s.sort_by(|a, b| (a / m).ln().abs().total_cmp(&(b / m).ln().abs()));
+    s.truncate(ALTITUDES_ALIGNED);
+    s
 }
 
 /// The mean of the registered cameras' optical-axis intersections with the ground plane.
@@ -485,6 +496,26 @@ fn shrink(bev_cell_m: f64, tile_mpp: f64) -> u32 {
     (bev_cell_m / tile_mpp).round().clamp(1.0, 8.0) as u32
 }
 
+/// Tile side (pixels) below which the matcher is not asked to work.
+const ALIGN_SIDE: u32 = 256;
+
+/// A raster resized to `side`×`side`: colours bilinearly, the mask by nearest neighbour.
+fn upsample(r: &Raster, side: u32) -> Raster {
+    let (w, h) = r.rgb.dimensions();
+    if (w, h) == (side, side) {
+        return r.clone();
+    }
+    let rgb = image::imageops::resize(&r.rgb, side, side, image::imageops::FilterType::Triangle);
+    let mask = (0..side * side)
+        .map(|k| {
+            let x = ((k % side) as u64 * u64::from(w) / u64::from(side)) as usize;
+            let y = ((k / side) as u64 * u64::from(h) / u64::from(side)) as usize;
+            r.mask[y * w as usize + x]
+        })
+        .collect();
+    Raster { rgb, mask }
+}
+
 /// The BEV's colours and mask as the matcher's input.
 fn raster_of(b: &Bev) -> Raster {
     Raster {
@@ -534,8 +565,8 @@ fn rotate_to_north(f: &BevFrame, a: &Alignment) -> Vector3<f64> {
 }
 
 /// Draws the BEV for one candidate at `k` tile pixels per BEV pixel (metres per unit `m`), two
-/// tile sides across, and aligns it with the tile shrunk `k` times; the alignment is returned
-/// in full tile pixels.
+/// tile sides across, upsamples it to the matcher's working resolution and aligns it with the
+/// tile shrunk as much; the alignment is returned in full tile pixels.
 #[allow(clippy::too_many_arguments)]
 fn align_candidate(
     points: &[crate::reconstruct::Point],
@@ -550,20 +581,30 @@ fn align_candidate(
     fallback: &BevFrame,
 ) -> (Candidate, BevFrame) {
     let g = &tile.geo;
+    // The points set the BEV's resolution (k tile pixels a cell); the matcher works on a tile
+    // of at least ALIGN_SIDE pixels (ka tile pixels a BEV pixel).
+    let ka = k.min((g.width.max(g.height) / ALIGN_SIDE).max(1));
     let side = (2 * g.width.max(g.height) / k).clamp(32, 1024);
     let cell = f64::from(k) * g.meters_per_pixel / m;
-    let frame = BevFrame::new(plane, centroid, towards, cell, side, side).unwrap_or(BevFrame {
-        cell: f64::NAN,
-        ..*fallback
-    });
+    let up = (2 * g.width.max(g.height) / ka).clamp(32, 2048);
+    let up_cell = cell * f64::from(side) / f64::from(up);
+    let frames = BevFrame::new(plane, centroid, towards, cell, side, side)
+        .zip(BevFrame::new(plane, centroid, towards, up_cell, up, up));
+    let frame = frames.map_or(
+        BevFrame {
+            cell: f64::NAN,
+            ..*fallback
+        },
+        |f| f.1,
+    );
     let small = image::imageops::resize(
         &tile.image,
-        (g.width / k).max(16),
-        (g.height / k).max(16),
+        (g.width / ka).max(16),
+        (g.height / ka).max(16),
         image::imageops::FilterType::Triangle,
     );
-    let alignment = frame.cell.is_finite().then(|| {
-        let r = raster_of(&rasterise(points, &frame));
+    let alignment = frames.map(|(drawn, _)| {
+        let r = upsample(&raster_of(&rasterise(points, &drawn)), up);
         matcher::align(&r, &small).map(|a| Alignment {
             scale: a.scale * f64::from(g.width) / f64::from(small.width()),
             t: a.t

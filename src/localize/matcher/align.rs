@@ -1,13 +1,15 @@
 //! Fine alignment of a BEV raster to one north-up tile: the similarity
 //! `x_tile = s·R(θ)·x_bev + t` (continuous pixel coordinates of each image).
 //!
-//! 1. Heading and scale by log-polar phase correlation of the magnitude spectra of
-//!    gradient-magnitude images (tile side ≈ 128 px); every peak also yields θ + k·90°
-//!    candidates (street grids and the spectrum's 180° symmetry are ambiguous).
-//! 2. Each candidate's translation by masked normalised cross-correlation (FFT, holes and the
-//!    rotated tile footprint excluded) at tile side ≈ 64 px; the best NCC wins.
-//! 3. Gauss–Newton refinement of (θ, s, t) plus gain/offset on gradient magnitude at tile
-//!    sides ≈ 128 and ≈ 256 px.
+//! 1. Heading and scale hypotheses: the peaks of the log-polar phase correlation of the
+//!    gradient-magnitude spectra (tile side ≈ 128 px) and a sweep of headings every 6° at three
+//!    scales, each with its other quarter turns (street grids and the spectrum's 180° symmetry
+//!    are ambiguous, and the spectra often miss the heading altogether).
+//! 2. Each hypothesis's translation by masked normalised cross-correlation (FFT, holes and the
+//!    rotated tile footprint excluded): all of them at tile side ≈ 32 px, the best 12 again at
+//!    ≈ 64 px.
+//! 3. Gauss–Newton refinement of the best three (θ, s, t) plus gain/offset on gradient magnitude
+//!    at tile side ≈ 128 px; the best NCC there is refined at ≈ 256 px.
 
 use super::{Plane, Raster, Weighted, blur, downsample, gradient, normalised_grey, to_weighted};
 use image::RgbImage;
@@ -46,6 +48,12 @@ const SCALE_RANGE: (f64, f64) = (0.75, 1.34);
 const LP_PEAKS: usize = 3;
 /// Screened candidates refined at the middle level; the best NCC there goes on.
 const FINALISTS: usize = 3;
+/// Heading sweep step (over a quarter turn) and the scales tried at each heading.
+const SWEEP_STEP_DEG: f64 = 6.0;
+const SWEEP_SCALES: [f64; 3] = [0.85, 1.0, 1.18];
+/// Hypotheses kept from scouting, and the smallest tile side (pixels) scouting works at.
+const SCOUTED: usize = 12;
+const MIN_SCOUT_SIDE: usize = 24;
 
 /// Aligns a BEV raster to a tile; `None` when either image is unusable or nothing overlaps.
 pub fn align(bev: &Raster, tile: &RgbImage) -> Option<Alignment> {
@@ -65,30 +73,53 @@ pub fn align(bev: &Raster, tile: &RgbImage) -> Option<Alignment> {
     let mid = fine.halved();
     let coarse = mid.halved();
     let mut fft = FftPlanner::<f64>::new();
-    let peaks = log_polar_peaks(&mid.bev, &mid.tile, &mut fft);
-    let bev_spectra = BevSpectra::new(&coarse.bev, coarse.tile.w().max(coarse.tile.h()), &mut fft);
-    let mut tried: Vec<(f64, f64)> = Vec::new();
-    let mut screened: Vec<(f64, Sim)> = Vec::new();
-    for (theta0, scale) in peaks {
-        for k in 0..4 {
-            let theta = (theta0 + k as f64 * PI / 2.0).rem_euclid(2.0 * PI);
-            let near = |&(t, s): &(f64, f64)| {
-                let d = (theta - t + PI).rem_euclid(2.0 * PI) - PI;
-                d.abs() < 2f64.to_radians() && (scale / s - 1.0).abs() < 0.03
-            };
-            if tried.iter().any(near) {
-                continue;
-            }
-            tried.push((theta, scale));
-            screened.extend(screen(&coarse, &bev_spectra, theta, scale, &mut fft));
-        }
+    // Hypotheses: the log-polar peaks, and a sweep of headings and scales (the spectra alone
+    // often miss the heading), each with its three other quarter turns. The sweep is scouted at
+    // a quarter of the middle level (when the tile is large enough there) and its best SCOUTED
+    // join the peaks at the coarse level.
+    let peaks = quarter_turns(&log_polar_peaks(&mid.bev, &mid.tile, &mut fft), &[]);
+    let sweep: Vec<(f64, f64)> = (0..(90.0 / SWEEP_STEP_DEG) as usize)
+        .flat_map(|a| SWEEP_SCALES.map(|s| ((a as f64 * SWEEP_STEP_DEG).to_radians(), s)))
+        .collect();
+    let mut sweep = quarter_turns(&sweep, &peaks);
+    let scout = coarse.halved();
+    if scout.tile.w().min(scout.tile.h()) >= MIN_SCOUT_SIDE {
+        let spectra = BevSpectra::new(&scout.bev, scout.tile.w().max(scout.tile.h()), &mut fft);
+        let mut scouted: Vec<(f64, Sim)> = sweep
+            .iter()
+            .filter_map(|&(t, s)| screen(&scout, &spectra, t, s, &mut fft))
+            .collect();
+        scouted.sort_by(|a, b| b.0.total_cmp(&a.0));
+        sweep = scouted
+            .iter()
+            .take(SCOUTED)
+            .map(|(_, sim)| (sim.theta, sim.scale))
+            .collect();
     }
+    let hyps = [peaks, sweep].concat();
+    let bev_spectra = BevSpectra::new(&coarse.bev, coarse.tile.w().max(coarse.tile.h()), &mut fft);
+    let mut screened: Vec<(f64, Sim)> = hyps
+        .iter()
+        .filter_map(|&(t, s)| screen(&coarse, &bev_spectra, t, s, &mut fft))
+        .collect();
     screened.sort_by(|a, b| b.0.total_cmp(&a.0));
-    let sim = screened
+    let refined = |sim: Sim| {
+        let sim = refine(&mid, sim, 20)?;
+        Some((ncc(&mid, &sim)?, sim))
+    };
+    let best = screened
         .iter()
         .take(FINALISTS)
-        .filter_map(|&(_, sim)| refine(&mid, sim, 20))
-        .filter_map(|sim| Some((ncc(&mid, &sim)?, sim)))
+        .filter_map(|&(_, sim)| refined(sim))
+        .max_by(|a, b| a.0.total_cmp(&b.0))?;
+    // Grids look alike a quarter turn away: the winner's other quarter turns are tried too.
+    let sim = (1..4)
+        .filter_map(|k| {
+            let theta = best.1.theta + k as f64 * PI / 2.0;
+            let (_, sim) = screen(&coarse, &bev_spectra, theta, best.1.scale, &mut fft)?;
+            refined(sim)
+        })
+        .chain([best])
         .max_by(|a, b| a.0.total_cmp(&b.0))?
         .1;
     let sim = refine(&fine, sim, 8)?;
@@ -102,6 +133,25 @@ pub fn align(bev: &Raster, tile: &RgbImage) -> Option<Alignment> {
         peak: peak as f32,
         valid_overlap_px: overlap(bev, mask, tile, &sim),
     })
+}
+
+/// Each (θ, s) with its four quarter turns, leaving out those within 2° and 3 % of one already
+/// taken or in `known`.
+fn quarter_turns(hyps: &[(f64, f64)], known: &[(f64, f64)]) -> Vec<(f64, f64)> {
+    let mut out: Vec<(f64, f64)> = Vec::new();
+    for &(theta0, scale) in hyps {
+        for k in 0..4 {
+            let theta = (theta0 + k as f64 * PI / 2.0).rem_euclid(2.0 * PI);
+            let near = |&(t, s): &(f64, f64)| {
+                let d = (theta - t + PI).rem_euclid(2.0 * PI) - PI;
+                d.abs() < 2f64.to_radians() && (scale / s - 1.0).abs() < 0.03
+            };
+            if !out.iter().chain(known).any(near) {
+                out.push((theta, scale));
+            }
+        }
+    }
+    out
 }
 
 /// A similarity in full-resolution pixels.

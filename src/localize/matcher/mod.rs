@@ -12,6 +12,7 @@ pub use descriptor::{FeatureMap, features, pool, query_descriptors, similarity, 
 
 use image::RgbImage;
 
+#[derive(Clone)]
 /// A rasterised bird's-eye view: colours plus a validity mask.
 pub struct Raster {
     /// Colours; pixels whose mask is false carry no information.
