@@ -4,6 +4,7 @@
 use burn::tensor::{Device, Tensor, TensorData};
 
 /// A wgpu device with a description of the adapter it runs on.
+#[derive(Clone)]
 pub struct WgpuDevice {
     pub device: Device,
     /// The adapter's name, backend and driver as wgpu reports them.
@@ -22,8 +23,23 @@ fn describe(info: &wgpu::AdapterInfo) -> String {
     )
 }
 
-/// Initialises wgpu once; an error says why no adapter could be had.
+thread_local! {
+    /// The device [`wgpu_async`] initialised: burn's runtime can be initialised only once.
+    static WGPU: std::cell::RefCell<Option<WgpuDevice>> = const { std::cell::RefCell::new(None) };
+}
+
+/// Initialises wgpu on the first call and hands out that device afterwards; an error says why
+/// no adapter could be had (a later call tries again).
 pub async fn wgpu_async() -> Result<WgpuDevice, String> {
+    if let Some(w) = WGPU.with_borrow(Clone::clone) {
+        return Ok(w);
+    }
+    let w = init_wgpu_async().await?;
+    WGPU.set(Some(w.clone()));
+    Ok(w)
+}
+
+async fn init_wgpu_async() -> Result<WgpuDevice, String> {
     let (device, setup) = Device::wgpu_options()
         .init_with_setup_async()
         .await
@@ -44,7 +60,8 @@ async fn browser_adapter_info() -> Option<String> {
     use js_sys::{Function, Promise, Reflect};
     use wasm_bindgen::{JsCast, JsValue};
     let get = |o: &JsValue, k: &str| Reflect::get(o, &JsValue::from_str(k)).ok();
-    let gpu = get(&web_sys::window()?.navigator().into(), "gpu")?;
+    // `navigator` of the page or of the worker.
+    let gpu = get(&get(&js_sys::global(), "navigator")?, "gpu")?;
     let request: Function = get(&gpu, "requestAdapter")?.dyn_into().ok()?;
     let promise: Promise = request.call0(&gpu).ok()?.dyn_into().ok()?;
     let adapter = wasm_bindgen_futures::JsFuture::from(promise).await.ok()?;

@@ -2,7 +2,7 @@
 //! Parity of the burn port with the official PyTorch VGGT on the `vggt-tiny` fixture,
 //! plus error handling of bad weights and inputs.
 
-use burn::tensor::{Device, Tensor, TensorData};
+use burn::tensor::{Device, Tensor};
 use safetensors::{Dtype, SafeTensors, tensor::TensorView};
 use uavloc::vggt::{Vggt, VggtConfig};
 
@@ -45,18 +45,11 @@ fn model_from(bytes: &[u8]) -> Vggt {
     m
 }
 
-fn f32s(view: &TensorView) -> Vec<f32> {
-    assert_eq!(view.dtype(), Dtype::F32);
-    view.data()
-        .chunks_exact(4)
-        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-        .collect()
-}
+mod vggt_parity;
+use vggt_parity::{error, is_token};
 
 fn input<const D: usize>(st: &SafeTensors, name: &str) -> Tensor<D> {
-    let v = st.tensor(name).expect(name);
-    let shape: [usize; D] = v.shape().try_into().expect("rank");
-    Tensor::from_data(TensorData::new(f32s(&v), shape), &device())
+    vggt_parity::input(st, name, &device())
 }
 
 fn values<const D: usize>(t: Tensor<D>) -> (Vec<usize>, Vec<f32>) {
@@ -66,26 +59,8 @@ fn values<const D: usize>(t: Tensor<D>) -> (Vec<usize>, Vec<f32>) {
 
 /// Compare with the reference; returns the max abs error. `relative`: tokens tolerance.
 fn check<const D: usize>(st: &SafeTensors, name: &str, got: Tensor<D>, relative: bool) -> f32 {
-    let want_view = st.tensor(name).expect(name);
-    let want = f32s(&want_view);
     let (shape, got) = values(got);
-    let n_want: usize = want_view.shape().iter().product();
-    assert_eq!(
-        shape.iter().product::<usize>(),
-        n_want,
-        "{name}: shape {shape:?} vs {:?}",
-        want_view.shape()
-    );
-    let err = got
-        .iter()
-        .zip(&want)
-        .map(|(a, b)| (a - b).abs())
-        .fold(0f32, f32::max);
-    assert!(
-        got.iter().all(|v| v.is_finite()),
-        "{name}: non-finite output"
-    );
-    let max_abs = want.iter().map(|v| v.abs()).fold(0f32, f32::max);
+    let (err, max_abs) = error(st, name, &shape, &got);
     let tol = if relative {
         TOKEN_REL_TOL * max_abs
     } else {
@@ -94,6 +69,12 @@ fn check<const D: usize>(st: &SafeTensors, name: &str, got: Tensor<D>, relative:
     println!("{name:<36} max|err| = {err:.3e}  (tol {tol:.1e}, max|ref| {max_abs:.3e})");
     assert!(err <= tol, "{name}: max abs error {err} > {tol}");
     err
+}
+
+fn check_all(st: &SafeTensors, outputs: Vec<vggt_parity::Output>) {
+    for o in outputs {
+        check(st, &o.name, o.values, is_token(&o.name));
+    }
 }
 
 fn run_case(case: &str) {
@@ -105,25 +86,7 @@ fn run_case(case: &str) {
     let out = model
         .forward(images.reshape([b * s, c, h, w]))
         .expect("forward");
-    let n = |k: &str| format!("{case}.{k}");
-    check(&st, &n("patch_tokens"), out.patch_tokens, true);
-    for (i, l) in out.aggregated_layers.iter().enumerate() {
-        check(
-            &st,
-            &n(&format!("aggregated.{l}")),
-            out.aggregated[i].clone(),
-            true,
-        );
-    }
-    for (i, p) in out.pose_enc_iters.into_iter().enumerate() {
-        check(&st, &n(&format!("pose_enc.{i}")), p, false);
-    }
-    check(&st, &n("depth"), out.depth, false);
-    check(&st, &n("depth_conf"), out.depth_conf, false);
-    check(&st, &n("world_points"), out.world_points, false);
-    check(&st, &n("world_points_conf"), out.world_points_conf, false);
-    check(&st, &n("extrinsic"), out.extrinsic, false);
-    check(&st, &n("intrinsic"), out.intrinsic, false);
+    check_all(&st, vggt_parity::outputs(case, out));
 }
 
 #[test]
@@ -144,28 +107,7 @@ fn parity_satwise() {
     let uav: Tensor<4> = input(&st, "satwise.uav_images");
     let sat: Tensor<4> = input(&st, "satwise.sat_images");
     let out = model.forward_satwise(uav, sat).expect("satwise forward");
-    for (i, l) in out.aggregated_layers.iter().enumerate() {
-        let u = format!("satwise.uav_aggregated.{l}");
-        check(&st, &u, out.uav_aggregated[i].clone(), true);
-        let s = format!("satwise.sat_aggregated.{l}");
-        check(&st, &s, out.sat_aggregated[i].clone(), true);
-    }
-    check(&st, "satwise.sat_pose_enc", out.sat_pose_enc, false);
-    check(
-        &st,
-        "satwise.uav_pose_enc_with_sat",
-        out.uav_pose_enc_with_sat,
-        false,
-    );
-    check(&st, "satwise.sat_depth", out.sat_depth, false);
-    check(&st, "satwise.sat_depth_conf", out.sat_depth_conf, false);
-    check(&st, "satwise.sat_world_points", out.sat_world_points, false);
-    check(
-        &st,
-        "satwise.sat_world_points_conf",
-        out.sat_world_points_conf,
-        false,
-    );
+    check_all(&st, vggt_parity::satwise_outputs(out));
 }
 
 /// Chunked attention (tiny budget) must give the same numbers as one-shot attention.

@@ -1,0 +1,33 @@
+//! Finds the shared `vggt-tiny` fixture for the browser parity test (tests/web_vggt.rs), which
+//! embeds its files at compile time: `$UAVLOC_SHARED/fixtures/vggt-tiny`, else `../shared`
+//! beside the crate, else `/work/shared` (the same search as tests/vggt.rs). Its absolute path
+//! is exported as `UAVLOC_VGGT_FIXTURE`; when it is absent nothing is exported, and only that
+//! test fails to compile, with a message saying what to set.
+
+use std::path::PathBuf;
+
+fn main() {
+    println!("cargo:rerun-if-changed=build.rs");
+    println!("cargo:rerun-if-env-changed=UAVLOC_SHARED");
+    let manifest = PathBuf::from(std::env::var_os("CARGO_MANIFEST_DIR").unwrap_or_default());
+    let candidates: Vec<PathBuf> = [
+        std::env::var_os("UAVLOC_SHARED").map(PathBuf::from),
+        Some(manifest.join("../shared")),
+        Some("/work/shared".into()),
+    ]
+    .into_iter()
+    .flatten()
+    .map(|d| d.join("fixtures/vggt-tiny"))
+    .collect();
+    match candidates.iter().find(|d| d.join("config.json").is_file()) {
+        Some(dir) => {
+            let dir = dir.canonicalize().unwrap_or_else(|_| dir.clone());
+            println!("cargo:rerun-if-changed={}", dir.display());
+            println!("cargo:rustc-env=UAVLOC_VGGT_FIXTURE={}", dir.display());
+        }
+        // Watch where it could appear, so that a later build finds it.
+        None => candidates
+            .iter()
+            .for_each(|d| println!("cargo:rerun-if-changed={}", d.display())),
+    }
+}
