@@ -1,13 +1,16 @@
 //! Browser tests of VGGT on WebGPU (wasm-pack test --headless --chrome --release): the
 //! vggt-tiny fixture's model reproduces every output of the official PyTorch code within 1e-3
-//! absolute (issue 6). The fixture is embedded at compile time from the folder build.rs found.
+//! absolute (issue 6), and the app's `runScene` runs the VGGT engine and names bad weights
+//! (issue 7). The fixture is embedded at compile time from the folder build.rs found.
 #![cfg(target_arch = "wasm32")]
 
 use std::collections::BTreeMap;
 
 use burn::tensor::{Device, Tensor};
+use js_sys::{Function, Map, Object, Reflect, Uint8Array};
 use safetensors::SafeTensors;
 use uavloc::vggt::{Vggt, VggtConfig};
+use wasm_bindgen::JsValue;
 use wasm_bindgen_test::*;
 
 mod vggt_parity;
@@ -129,4 +132,146 @@ async fn webgpu_reproduces_the_satwise_reference() {
         "satwise: forward and readback in {:.2} s",
         t.elapsed().as_secs_f64()
     ));
+}
+
+/// A 4-frame synthetic scene (the native end-to-end test's, tests/vggt.rs) as `runScene` gets it.
+fn scene() -> (String, Map) {
+    let cfg = uavloc::synth::SynthConfig {
+        seed: 5,
+        frames: 4,
+        distractors: 1,
+        xyz: false,
+        ..Default::default()
+    };
+    let (_, files) = uavloc::synth::generate_files(&cfg).expect("scene");
+    let text = String::from_utf8(files["scene.json"].clone()).expect("utf8");
+    let map = Map::new();
+    for (k, v) in &files {
+        map.set(&k.as_str().into(), &Uint8Array::from(&v[..]));
+    }
+    (text, map)
+}
+
+/// `runScene` options selecting VGGT with `weights` (and the fixture's config unless `config`
+/// is `None`).
+fn vggt_options(weights: &Uint8Array, config: Option<&str>) -> JsValue {
+    let o = Object::new();
+    let set = |k: &str, v: &JsValue| Reflect::set(&o, &k.into(), v).expect("set");
+    set("engine", &"vggt".into());
+    set("weights", weights);
+    if let Some(c) = config {
+        set("vggt_config", &c.into());
+    }
+    o.into()
+}
+
+async fn run_scene(text: &str, files: &Map, options: JsValue) -> Result<JsValue, String> {
+    let progress = Function::new_no_args("");
+    uavloc::web::run::run_scene(text, files.clone(), Map::new(), options, progress)
+        .await
+        .map_err(|e| e.as_string().unwrap_or_else(|| format!("{e:?}")))
+}
+
+fn field(page: &JsValue, k: &str) -> serde_json::Value {
+    serde_wasm_bindgen::from_value(Reflect::get(page, &k.into()).expect(k)).expect(k)
+}
+
+/// The fixture's config text.
+fn config_text() -> &'static str {
+    std::str::from_utf8(CONFIG).expect("utf8")
+}
+
+/// The whole app pipeline with `engine: "vggt"` on WebGPU. The weights are random, so the
+/// numbers are meaningless: as natively, the ground-plane fit finds no plane and says so, and
+/// every frame carries that reason.
+#[wasm_bindgen_test]
+async fn run_scene_runs_the_vggt_engine() {
+    let t = web_time::Instant::now();
+    let (text, files) = scene();
+    log(&format!(
+        "scene generated in {:.1} s",
+        t.elapsed().as_secs_f64()
+    ));
+    let weights = Uint8Array::from(WEIGHTS);
+    for pass in ["first run (builds the model)", "second run (reuses it)"] {
+        let t = web_time::Instant::now();
+        let page = run_scene(&text, &files, vggt_options(&weights, Some(config_text())))
+            .await
+            .unwrap_or_else(|e| panic!("runScene: {e}"));
+        log(&format!(
+            "runScene with VGGT, {pass}: {:.1} s",
+            t.elapsed().as_secs_f64()
+        ));
+        let result = field(&page, "result");
+        log(&format!("timings: {}", result["timings_ms"]));
+        assert_eq!(result["engine"], "vggt");
+        assert_eq!(field(&page, "registered"), 4);
+        // 640×480 frames run at 56×42: half of each frame's pixels kept.
+        assert_eq!(field(&page, "points"), 4 * 56 * 42 / 2);
+        let error = field(&page, "error");
+        let error = error.as_str().unwrap_or_default();
+        log(&format!("localization: {error}"));
+        assert!(error.starts_with("no plausible ground plane"), "{error}");
+        let frames = result["frames"].as_array().expect("frames");
+        assert_eq!(frames.len(), 4);
+        assert!(frames.iter().all(|f| f["error"] == error), "{frames:?}");
+        assert_eq!(field(&page, "warnings"), serde_json::json!([]));
+    }
+}
+
+/// Bad weights, configs and options reach the page as messages naming what is wrong.
+#[wasm_bindgen_test]
+async fn run_scene_names_bad_vggt_input() {
+    let (text, files) = scene();
+    let err = |weights: &[u8], config: Option<&'static str>| {
+        let options = vggt_options(&Uint8Array::from(weights), config);
+        let (text, files) = (text.clone(), files.clone());
+        async move {
+            match run_scene(&text, &files, options).await {
+                Ok(_) => panic!("runScene should fail"),
+                Err(e) => e,
+            }
+        }
+    };
+    let e = err(&WEIGHTS[..WEIGHTS.len() / 2], Some(config_text())).await;
+    log(&e);
+    assert!(
+        e.starts_with("VGGT: weights file is truncated or corrupt"),
+        "{e}"
+    );
+    // The fixture's weights under the default (VGGT-1B) config: the first tensor's shape differs.
+    let e = err(WEIGHTS, None).await;
+    log(&e);
+    assert!(
+        e.starts_with("VGGT: tensor `aggregator.") && e.contains("has shape"),
+        "{e}"
+    );
+    let name = "aggregator.global_blocks.2.attn.qkv.weight";
+    let e = err(&without(name), Some(config_text())).await;
+    log(&e);
+    assert!(e.contains("missing tensor") && e.contains(name), "{e}");
+    let e = err(WEIGHTS, Some("{\"img_size\": 56}")).await;
+    log(&e);
+    assert!(e.starts_with("config.json: invalid VGGT config"), "{e}");
+    // Options: an unknown engine, VGGT without weights.
+    let o = Object::new();
+    Reflect::set(&o, &"engine".into(), &"nerf".into()).unwrap();
+    let e = run_scene(&text, &files, o.clone().into())
+        .await
+        .unwrap_err();
+    assert!(e.contains("options.engine: \"nerf\""), "{e}");
+    Reflect::set(&o, &"engine".into(), &"vggt".into()).unwrap();
+    let e = run_scene(&text, &files, o.into()).await.unwrap_err();
+    assert!(e.starts_with("options.weights:"), "{e}");
+}
+
+/// The fixture's weights without tensor `name`.
+fn without(name: &str) -> Vec<u8> {
+    let st = SafeTensors::deserialize(WEIGHTS).expect("weights");
+    let views: Vec<(String, safetensors::tensor::TensorView)> = st
+        .iter()
+        .filter(|(n, _)| *n != name)
+        .map(|(n, v)| (n.to_string(), v))
+        .collect();
+    safetensors::serialize(views, None).expect("serialize")
 }

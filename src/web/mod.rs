@@ -3,6 +3,7 @@
 
 pub mod map;
 pub mod run;
+mod vggt;
 
 use crate::{gpu, metrics, result::LocResult, scene::Scene};
 use serde::Serialize;

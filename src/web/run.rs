@@ -1,6 +1,8 @@
 //! A whole run in the browser (the app's Web Worker calls it): the scene's files as handed over
-//! by the page, the classical engine, the localizer, and everything the page shows.
+//! by the page, the classical or the VGGT engine ([`super::vggt`]), the localizer, and
+//! everything the page shows.
 
+use super::vggt;
 use crate::geo::BBox;
 use crate::localize::{LocalizeOptions, Validation, overlay};
 use crate::pipeline::{self, Gallery, SceneRun};
@@ -69,8 +71,11 @@ impl RunOptions {
     }
 }
 
-/// Runs the classical pipeline on a scene: `files` maps each path of scene.json (and each
-/// fetched tile's URL) to its bytes, `failed` maps tiles that could not be fetched to why.
+/// Runs the pipeline on a scene: `files` maps each path of scene.json (and each fetched tile's
+/// URL) to its bytes, `failed` maps tiles that could not be fetched to why. `options`:
+/// `top_k`, `refine`, `validation`, and `engine` (`"classical"`, the default, or `"vggt"` with
+/// `weights`, a Uint8Array of model.safetensors or model.pt, and optionally `vggt_config`, the
+/// text of its config.json; VGGT-1B by default).
 /// `progress(stage, share)` is called along the way. Returns what the page shows: `result`
 /// (uavloc-result/1), `geojson`, `metrics` (with ground truth), `candidates`, `bev`, `truth`,
 /// `warnings`, and the images `bev_png`, `overlay_png` and each candidate's `thumb`.
@@ -82,6 +87,7 @@ pub async fn run_scene(
     options: JsValue,
     progress: Function,
 ) -> Result<JsValue, JsValue> {
+    let (choice, options) = vggt::choose(&options).map_err(js_err)?;
     let opts: RunOptions = if options.is_undefined() || options.is_null() {
         RunOptions::default()
     } else {
@@ -106,6 +112,16 @@ pub async fn run_scene(
     };
     report("decoding the clip", 0.0);
     let clip = s.clip().map_err(js_err)?;
+    // The engine first: bad weights fail before the gallery is described.
+    let mut engine_warnings = Vec::new();
+    let engine = match &choice {
+        vggt::Choice::Classical => AnyEngine::Classical(ClassicalEngine::default()),
+        vggt::Choice::Vggt { weights, config } => {
+            report("building VGGT", 0.0);
+            let e = vggt::engine(weights, config.as_deref(), &mut engine_warnings).await;
+            AnyEngine::Vggt(e.map_err(js_err)?)
+        }
+    };
     report("gallery", 0.0);
     let t = web_time::Instant::now();
     let (tiles, warnings) = crate::gallery::load(&s).map_err(js_err)?;
@@ -116,10 +132,12 @@ pub async fn run_scene(
         stage: ("gallery", t.elapsed().as_secs_f64() * 1e3),
         warnings,
     };
-    let engine = AnyEngine::Classical(ClassicalEngine::default());
-    let run = pipeline::run(&s, &clip, &engine, gallery, &opts, &mut report)
-        .await
-        .map_err(js_err)?;
+    let run = pipeline::run(&s, &clip, &engine, gallery, &opts, &mut report).await;
+    if let (AnyEngine::Vggt(e), vggt::Choice::Vggt { weights, config }) = (engine, choice) {
+        vggt::keep(weights, config, e);
+    }
+    let mut run = run.map_err(js_err)?;
+    run.warnings.splice(0..0, engine_warnings);
     page(&s, &run)
 }
 
