@@ -3,6 +3,7 @@
 // User-provided text only reaches the page through textContent.
 import init, { version, parseScene, initMap, mapBounds, showResults, unzipScene } from "../pkg/uavloc.js";
 import { sampleVideo, imageScene, LIMITS } from "./clip.js";
+import { vggt, setupVggt, onWeights, stopped } from "./vggt.js";
 
 const $ = (id) => document.getElementById(id);
 const DEMO_BASE = "scene/";
@@ -190,24 +191,38 @@ function newWorker() {
 function stopWorker() {
   if (worker) worker.terminate();
   worker = null;
+  stopped();
   setRunning(false);
+}
+
+function engine() {
+  return document.querySelector('input[name="engine"]:checked').value;
 }
 
 function run() {
   if (!current) return;
   clearMessages();
+  if (engine() === "vggt" && !vggt.source) {
+    message("VGGT needs its weights: enter their URL and press “Load from the URL”, or choose the file");
+    return;
+  }
   if (!worker) newWorker();
   setRunning(true);
   setStage("starting…", 0);
   document.body.dataset.run = "running";
   const options = { top_k: Number($("top-k").value), refine: Number($("refine").value), validation: $("validation").value };
+  if (engine() === "vggt") {
+    options.engine = "vggt";
+    if (vggt.config !== null) options.vggt_config = vggt.config;
+  }
   // Copies: the page keeps its own files for thumbnails and reruns.
   const files = new Map([...current.files].map(([k, v]) => [k, v.slice()]));
-  worker.postMessage({ kind: "run", sceneJson: current.sceneJson, files, base: current.base, options });
+  worker.postMessage({ kind: "run", sceneJson: current.sceneJson, files, base: current.base, options, weights: vggt.source });
 }
 
 function onWorker(m) {
-  if (m.kind === "ready") $("device").textContent = `uavloc ${version()} — pipeline worker ready`;
+  if (m.kind.startsWith("weights")) onWeights(m);
+  else if (m.kind === "ready") $("device").textContent = `uavloc ${version()} — pipeline worker ready`;
   else if (m.kind === "progress") setStage(m.stage, m.share);
   else if (m.kind === "warning") message(m.text, "warning");
   else if (m.kind === "error") {
@@ -277,13 +292,15 @@ function showPage(p) {
   });
   const m = p.metrics;
   const conf = p.confidence !== null ? p.confidence.toFixed(2) + (p.agreement !== null ? ` (agreement ${p.agreement.toFixed(2)})` : "") : "—";
+  // Figures are null where nothing was localized.
+  const fixed = (v, digits, unit = "") => (typeof v === "number" ? `${v.toFixed(digits)}${unit}` : "—");
   table($("metrics"), m ? [
     ["frames localized", `${m.frames_localized} / ${m.frames}`],
     ["R@1 / R@5 / R@10", `${m["r@1"]} / ${m["r@5"]} / ${m["r@10"]}`],
-    ["AP", m.ap.toFixed(3)],
-    ["position error median", m.gpe_m ? `${m.gpe_m.median.toFixed(2)} m` : "—"],
-    ["heading error median", m.he_deg ? `${m.he_deg.median.toFixed(2)}°` : "—"],
-    ["MSR@10 m", m.msr["10"].toFixed(2)],
+    ["AP", fixed(m.ap, 3)],
+    ["position error median", fixed(m.gpe_m?.median, 2, " m")],
+    ["heading error median", fixed(m.he_deg?.median, 2, "°")],
+    ["MSR@10 m", fixed(m.msr?.["10"], 2)],
     ["confidence", conf],
   ] : [["ground truth", "none in this scene"], ["confidence", conf]]);
   table($("timings"), Object.entries(p.result.timings_ms).map(([k, v]) => [k, `${v.toFixed(0)} ms`]));
@@ -356,6 +373,15 @@ async function main() {
   $("xyz-url").addEventListener("change", guard(() => {
     initMap("map", checkedUrl(), Number($("xyz-zoom").value), null, NaN, NaN, 0);
   }));
+  setupVggt({
+    post: (m) => {
+      if (!worker) newWorker();
+      worker.postMessage(m);
+    },
+    message,
+    loading: (on) => { if (document.body.dataset.run !== "running") $("cancel").disabled = !on; },
+    guard,
+  });
   $("export-json").addEventListener("click", () => download("result.json", JSON.stringify(lastPage.result, null, 2), "application/json"));
   $("export-geojson").addEventListener("click", () => download("trajectory.geojson", JSON.stringify(lastPage.geojson, null, 2), "application/geo+json"));
   $("export-csv").addEventListener("click", () => download("trajectory.csv", lastPage.csv, "text/csv"));

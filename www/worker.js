@@ -1,7 +1,9 @@
 // The pipeline's Web Worker: fetches the gallery's XYZ tiles (concurrency limit, timeout,
-// retries; failed tiles are reported and the run goes on with what arrived), then runs the
-// wasm pipeline, posting progress. The page cancels by terminating the worker.
+// retries; failed tiles are reported and the run goes on with what arrived), loads the VGGT
+// weights when that engine is chosen (www/weights.js), then runs the wasm pipeline, posting
+// progress. The page cancels by terminating the worker.
 import init, { xyzTiles, runScene } from "../pkg/uavloc.js";
+import * as weightsStore from "./weights.js";
 
 const CONCURRENCY = 6;
 const TIMEOUT_MS = 15000;
@@ -56,14 +58,55 @@ async function fetchTiles(sceneJson, files, base) {
   return failed;
 }
 
+// The weights this worker holds or is loading: {key, promise of the bytes}. runScene keeps the
+// model built from them while the same array comes back.
+let weights = null;
+
+function ensureWeights(source) {
+  const key = weightsStore.storageKey(source);
+  if (weights && weights.key === key) return weights.promise;
+  const name = weightsStore.label(source);
+  const promise = weightsStore.load(source, (loaded, total, from) =>
+    postMessage({ kind: "weights-progress", name, loaded, total, from })).then((got) => {
+    postMessage({ kind: "weights", name, bytes: got.bytes.length, from: got.from });
+    if (got.warning) postMessage({ kind: "warning", text: got.warning });
+    return got.bytes;
+  });
+  weights = { key, promise };
+  // A failed load is not kept: the next request tries again.
+  promise.catch(() => { if (weights && weights.promise === promise) weights = null; });
+  return promise;
+}
+
 onmessage = async (e) => {
   const m = e.data;
+  if (m.kind === "forget") {
+    weights = null;
+    return;
+  }
+  if (m.kind === "weights") {
+    try {
+      await ensureWeights(m.source);
+    } catch (err) {
+      postMessage({ kind: "weights-error", text: String(err.message || err) });
+    }
+    return;
+  }
   if (m.kind !== "run") return;
   try {
     await ready;
     const t0 = performance.now();
+    const options = { ...m.options };
+    if (options.engine === "vggt") {
+      try {
+        options.weights = await ensureWeights(m.weights);
+      } catch (err) {
+        postMessage({ kind: "weights-error", text: String(err.message || err), inRun: true });
+        throw new Error(`VGGT weights: ${err.message || err}`);
+      }
+    }
     const failed = await fetchTiles(m.sceneJson, m.files, m.base);
-    const page = await runScene(m.sceneJson, m.files, failed, m.options, (stage, share) => postMessage({ kind: "progress", stage, share }));
+    const page = await runScene(m.sceneJson, m.files, failed, options, (stage, share) => postMessage({ kind: "progress", stage, share }));
     postMessage({ kind: "done", page, ms: performance.now() - t0 });
   } catch (err) {
     postMessage({ kind: "error", text: String(err.message || err) });

@@ -1,9 +1,12 @@
 // End-to-end test of the web app: serves it with `uavloc serve`, opens it in headless Chromium
 // (playwright-core driving /usr/bin/chromium), runs the demo, waits for the trajectory and checks
-// the page; then feeds it a video it cannot decode and checks that it says so and stays usable.
+// the page; then feeds it a video it cannot decode and checks that it says so and stays usable;
+// then runs the demo with the VGGT engine on the vggt-tiny fixture's weights (served under
+// /scene/vggt-tiny/), loads them again from browser storage, forgets them, and asks for a URL
+// that answers 404.
 // Usage: node tests/e2e/app.mjs UAVLOC_BIN SCENE_DIR SCREENSHOT.png
 import { spawn } from "node:child_process";
-import { writeFileSync, mkdirSync } from "node:fs";
+import { writeFileSync, mkdirSync, copyFileSync, existsSync } from "node:fs";
 import { dirname, join } from "node:path";
 import { tmpdir } from "node:os";
 import { chromium } from "playwright-core";
@@ -19,6 +22,16 @@ function fail(msg) {
   console.error(`e2e: FAILED: ${msg}`);
   process.exitCode = 1;
 }
+
+// The vggt-tiny fixture (the same search as build.rs), copied into the scene folder to be served.
+const fixture = [process.env.UAVLOC_SHARED, join(import.meta.dirname, "../../../shared"), "/work/shared"]
+  .filter(Boolean).map((d) => join(d, "fixtures/vggt-tiny")).find((d) => existsSync(join(d, "config.json")));
+if (!fixture) {
+  console.error("e2e: the vggt-tiny fixture was not found: set UAVLOC_SHARED to the shared folder");
+  process.exit(2);
+}
+mkdirSync(join(sceneDir, "vggt-tiny"), { recursive: true });
+copyFileSync(join(fixture, "weights.safetensors"), join(sceneDir, "vggt-tiny/weights.safetensors"));
 
 const server = spawn(bin, ["serve", "--port", "0", "--scene", sceneDir], { stdio: ["ignore", "pipe", "inherit"], detached: true });
 const url = await new Promise((resolve, reject) => {
@@ -50,9 +63,7 @@ try {
   await page.waitForFunction(() => document.getElementById("device").textContent.includes("uavloc"));
   const t0 = Date.now();
   await page.click("#demo");
-  // The page marks the end of a run on <body data-run="finished|failed">.
-  await page.waitForFunction(() => ["finished", "failed"].includes(document.body.dataset.run),
-    null, { timeout: RUN_TIMEOUT_MS, polling: 1000 });
+  await runEnd(page);
   const stage = await page.textContent("#stage");
   console.log(`e2e: demo run: "${stage}" after ${((Date.now() - t0) / 1000).toFixed(1)} s`);
   const errors = await page.$$eval("#messages .error", (l) => l.map((e) => e.textContent));
@@ -83,6 +94,7 @@ try {
   console.log(`e2e: broken video: "${msg}"`);
   if (!/cannot decode|could not open/.test(msg)) fail(`unclear message for a broken video: ${msg}`);
   if (await page.isDisabled("#demo")) fail("the demo button is disabled after a bad upload");
+  await vggtRun(page);
   const real = consoleErrors.filter((e) => !e.includes("favicon"));
   if (real.length) console.log(`e2e: console errors: ${real.join(" | ")}`);
 } catch (e) {
@@ -92,3 +104,57 @@ try {
   server.kill();
 }
 console.log(process.exitCode ? "e2e: FAILED" : "e2e: passed");
+
+// The page marks the end of a run on <body data-run="finished|failed">; a timeout says where
+// the run stood.
+async function runEnd(page) {
+  try {
+    await page.waitForFunction(() => ["finished", "failed"].includes(document.body.dataset.run),
+      null, { timeout: RUN_TIMEOUT_MS, polling: 1000 });
+  } catch (e) {
+    const stage = await page.textContent("#stage");
+    const msgs = await page.$$eval("#messages li", (l) => l.map((m) => m.textContent));
+    throw new Error(`no end of the run in ${RUN_TIMEOUT_MS / 1000} s: stage "${stage}"; ${msgs.join(" | ")}: ${e.message}`);
+  }
+}
+
+async function vggtInfo(page, pattern) {
+  await page.waitForFunction((p) => new RegExp(p).test(document.getElementById("vggt-info").textContent),
+    pattern.source, { timeout: 60000 });
+  return page.textContent("#vggt-info");
+}
+
+async function vggtRun(page) {
+  await page.check('input[name="engine"][value="vggt"]');
+  await page.fill("#vggt-url", "scene/vggt-tiny/weights.safetensors");
+  await page.click("#vggt-load");
+  console.log(`e2e: VGGT weights: "${await vggtInfo(page, /MB, from download/)}"`);
+  await page.setInputFiles("#vggt-config", join(fixture, "config.json"));
+  const t0 = Date.now();
+  await page.click("#demo");
+  await page.waitForFunction(() => document.body.dataset.run === "running");
+  await runEnd(page);
+  const stage = await page.textContent("#stage");
+  const msgs = await page.$$eval("#messages li", (l) => l.map((e) => e.textContent));
+  console.log(`e2e: VGGT demo run: "${stage}" after ${((Date.now() - t0) / 1000).toFixed(1)} s; ${msgs.join(" | ")}`);
+  // Random weights: the run finishes and says that it found no ground plane.
+  if (!stage.startsWith("finished")) fail(`the VGGT run did not finish: ${stage} ${msgs.join(" | ")}`);
+  if (!msgs.some((m) => m.includes("no plausible ground plane"))) fail(`no ground-plane message: ${msgs.join(" | ")}`);
+  // A fresh page finds the weights in browser storage; "forget" removes them.
+  await page.reload();
+  await page.waitForFunction(() => document.getElementById("vggt-stored").textContent.startsWith("stored"));
+  await page.check('input[name="engine"][value="vggt"]');
+  await page.fill("#vggt-url", "scene/vggt-tiny/weights.safetensors");
+  await page.click("#vggt-load");
+  console.log(`e2e: VGGT weights again: "${await vggtInfo(page, /MB, from browser storage/)}"`);
+  await page.click("#vggt-forget");
+  await page.waitForFunction(() => document.getElementById("vggt-stored").textContent === "nothing stored");
+  // A URL that answers 404: a clear message, and the page stays usable.
+  await page.fill("#vggt-url", "scene/vggt-tiny/missing.safetensors");
+  await page.click("#vggt-load");
+  await page.waitForSelector("#messages .error", { timeout: 30000 });
+  const err = await page.textContent("#messages .error");
+  console.log(`e2e: missing weights: "${err}"`);
+  if (!err.includes("HTTP 404")) fail(`unclear message for missing weights: ${err}`);
+  if (await page.isDisabled("#demo")) fail("the demo button is disabled after a failed weights load");
+}
