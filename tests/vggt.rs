@@ -45,11 +45,11 @@ fn model_from(bytes: &[u8]) -> Vggt {
     m
 }
 
-mod vggt_parity;
-use vggt_parity::{error, is_token};
+mod vggt_fixture;
+use vggt_fixture::{error, is_token};
 
 fn input<const D: usize>(st: &SafeTensors, name: &str) -> Tensor<D> {
-    vggt_parity::input(st, name, &device())
+    vggt_fixture::input(st, name, &device())
 }
 
 fn values<const D: usize>(t: Tensor<D>) -> (Vec<usize>, Vec<f32>) {
@@ -71,7 +71,7 @@ fn check<const D: usize>(st: &SafeTensors, name: &str, got: Tensor<D>, relative:
     err
 }
 
-fn check_all(st: &SafeTensors, outputs: Vec<vggt_parity::Output>) {
+fn check_all(st: &SafeTensors, outputs: Vec<vggt_fixture::Output>) {
     for o in outputs {
         check(st, &o.name, o.values, is_token(&o.name));
     }
@@ -86,7 +86,7 @@ fn run_case(case: &str) {
     let out = model
         .forward(images.reshape([b * s, c, h, w]))
         .expect("forward");
-    check_all(&st, vggt_parity::outputs(case, out));
+    check_all(&st, vggt_fixture::outputs(case, out));
 }
 
 #[test]
@@ -107,7 +107,7 @@ fn parity_satwise() {
     let uav: Tensor<4> = input(&st, "satwise.uav_images");
     let sat: Tensor<4> = input(&st, "satwise.sat_images");
     let out = model.forward_satwise(uav, sat).expect("satwise forward");
-    check_all(&st, vggt_parity::satwise_outputs(out));
+    check_all(&st, vggt_fixture::satwise_outputs(out));
 }
 
 /// Chunked attention (tiny budget) must give the same numbers as one-shot attention.
@@ -385,20 +385,14 @@ fn vggt_1b_config_is_consistent() {
 }
 
 /// `localize --engine vggt` on the fixture weights: the numbers are meaningless (random
-/// weights), but the whole path runs and every frame gets a position or a reason.
+/// weights), but the whole path runs, every frame gets a position or a reason, and the
+/// ground-plane fit finds no plane (as in the browser, tests/web_vggt.rs).
 #[test]
 fn vggt_engine_runs_the_pipeline_end_to_end() {
     use uavloc::localize::LocalizeOptions;
     use uavloc::reconstruct::{AnyEngine, VggtEngine};
     let dir = tempfile::tempdir().unwrap();
-    let cfg = uavloc::synth::SynthConfig {
-        seed: 5,
-        frames: 4,
-        distractors: 1,
-        xyz: false,
-        ..Default::default()
-    };
-    uavloc::synth::generate(&cfg, dir.path()).unwrap();
+    uavloc::synth::generate(&vggt_fixture::scene_config(), dir.path()).unwrap();
     let s = uavloc::scene::load(dir.path()).unwrap();
     let engine = AnyEngine::Vggt(Box::new(VggtEngine::new(
         model_from(&read("weights.safetensors")),
@@ -417,16 +411,19 @@ fn vggt_engine_runs_the_pipeline_end_to_end() {
     let rec = &run.reconstruction;
     assert_eq!(rec.engine, "vggt");
     assert_eq!(rec.registered().len(), 4);
-    // 640×480 frames run at 56×42: half of each frame's pixels kept.
-    assert_eq!(rec.points.len(), 4 * 56 * 42 / 2);
+    assert_eq!(rec.points.len(), vggt_fixture::SCENE_POINTS);
     assert_eq!(run.result.engine, "vggt");
     assert_eq!(run.result.frames.len(), 4);
     for f in &run.result.frames {
         assert!(f.lat.is_some() || f.error.is_some(), "{f:?}");
     }
+    let outcome = run.localization.as_ref().err();
     println!(
-        "vggt tiny end to end: {:?}, warnings {:?}",
-        run.localization.as_ref().err(),
+        "vggt tiny end to end: {outcome:?}, warnings {:?}",
         run.warnings
+    );
+    assert!(
+        outcome.is_some_and(|e| e.starts_with(vggt_fixture::SCENE_OUTCOME)),
+        "{outcome:?}"
     );
 }

@@ -13,8 +13,8 @@ use uavloc::vggt::{Vggt, VggtConfig};
 use wasm_bindgen::JsValue;
 use wasm_bindgen_test::*;
 
-mod vggt_parity;
-use vggt_parity::{Output, error, group, input};
+mod vggt_fixture;
+use vggt_fixture::{Output, SCENE_OUTCOME, SCENE_POINTS, error, group, input, scene_config};
 
 // In a dedicated worker: the page (and the test runner polling it) stays responsive.
 wasm_bindgen_test_configure!(run_in_dedicated_worker);
@@ -110,7 +110,7 @@ async fn webgpu_reproduces_the_reference_cases() {
         let out = model
             .forward(images.reshape([b * s, c, h, w]))
             .expect("forward");
-        check_all(&st, vggt_parity::outputs(case, out)).await;
+        check_all(&st, vggt_fixture::outputs(case, out)).await;
         log(&format!(
             "{case}: {s} frames of {h}x{w}, forward and readback in {:.2} s",
             t.elapsed().as_secs_f64()
@@ -127,7 +127,7 @@ async fn webgpu_reproduces_the_satwise_reference() {
     let uav: Tensor<4> = input(&st, "satwise.uav_images", &device);
     let sat: Tensor<4> = input(&st, "satwise.sat_images", &device);
     let out = model.forward_satwise(uav, sat).expect("satwise forward");
-    check_all(&st, vggt_parity::satwise_outputs(out)).await;
+    check_all(&st, vggt_fixture::satwise_outputs(out)).await;
     log(&format!(
         "satwise: forward and readback in {:.2} s",
         t.elapsed().as_secs_f64()
@@ -136,14 +136,7 @@ async fn webgpu_reproduces_the_satwise_reference() {
 
 /// A 4-frame synthetic scene (the native end-to-end test's, tests/vggt.rs) as `runScene` gets it.
 fn scene() -> (String, Map) {
-    let cfg = uavloc::synth::SynthConfig {
-        seed: 5,
-        frames: 4,
-        distractors: 1,
-        xyz: false,
-        ..Default::default()
-    };
-    let (_, files) = uavloc::synth::generate_files(&cfg).expect("scene");
+    let (_, files) = uavloc::synth::generate_files(&scene_config()).expect("scene");
     let text = String::from_utf8(files["scene.json"].clone()).expect("utf8");
     let map = Map::new();
     for (k, v) in &files {
@@ -206,12 +199,11 @@ async fn run_scene_runs_the_vggt_engine() {
         log(&format!("timings: {}", result["timings_ms"]));
         assert_eq!(result["engine"], "vggt");
         assert_eq!(field(&page, "registered"), 4);
-        // 640×480 frames run at 56×42: half of each frame's pixels kept.
-        assert_eq!(field(&page, "points"), 4 * 56 * 42 / 2);
+        assert_eq!(field(&page, "points"), SCENE_POINTS);
         let error = field(&page, "error");
         let error = error.as_str().unwrap_or_default();
         log(&format!("localization: {error}"));
-        assert!(error.starts_with("no plausible ground plane"), "{error}");
+        assert!(error.starts_with(SCENE_OUTCOME), "{error}");
         let frames = result["frames"].as_array().expect("frames");
         assert_eq!(frames.len(), 4);
         assert!(frames.iter().all(|f| f["error"] == error), "{frames:?}");

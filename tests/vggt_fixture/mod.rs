@@ -1,6 +1,7 @@
-//! The vggt-tiny fixture's reference tensors and the port's outputs that must match them, shared
-//! by the native (tests/vggt.rs) and browser (tests/web_vggt.rs) parity tests. Reading the
-//! outputs back is left to each: synchronous natively, asynchronous on WebGPU.
+//! What the native (tests/vggt.rs) and browser (tests/web_vggt.rs) VGGT tests share: the
+//! vggt-tiny fixture's reference tensors and the port's outputs that must match them (reading
+//! them back is left to each: synchronous natively, asynchronous on WebGPU), and the synthetic
+//! scene both run the VGGT engine on.
 #![allow(dead_code)] // each test binary uses its own part
 
 use burn::tensor::{Device, Tensor, TensorData};
@@ -124,3 +125,20 @@ pub fn group(name: &str) -> String {
         _ => name.to_string(),
     }
 }
+
+/// The scene both end-to-end tests run the VGGT engine on: 4 frames of 640×480, one distractor.
+pub fn scene_config() -> uavloc::synth::SynthConfig {
+    uavloc::synth::SynthConfig {
+        seed: 5,
+        frames: 4,
+        distractors: 1,
+        xyz: false,
+        ..Default::default()
+    }
+}
+
+/// The points the engine keeps on that scene: frames run at 56×42, half of each frame's pixels.
+pub const SCENE_POINTS: usize = 4 * 56 * 42 / 2;
+
+/// How localizing that scene ends with the fixture's random weights.
+pub const SCENE_OUTCOME: &str = "no plausible ground plane";
