@@ -19,7 +19,13 @@ export function storageKey(source) {
 }
 
 export function label(source) {
-  return source.url ? source.url.split("/").pop().split("?")[0] || source.url : source.file.name;
+  if (!source.url) return source.file.name;
+  const last = source.url.split("?")[0].split("/").pop();
+  try {
+    return decodeURIComponent(last) || source.url;
+  } catch {
+    return last || source.url;
+  }
 }
 
 function tooBig(name, n) {
