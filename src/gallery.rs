@@ -1,5 +1,5 @@
-//! The gallery as images with geography: a scene's tiles or XYZ candidates; natively, their
-//! descriptors cached on disk by content.
+//! The gallery as images with geography: a scene's tiles or XYZ candidates, and their
+//! descriptors cached by content (natively on disk, in the browser in IndexedDB by the page).
 
 use crate::localize::GalleryTile;
 use crate::localize::absolute::TileGeo;
@@ -64,11 +64,9 @@ fn geo(fp: &crate::scene::Footprint) -> TileGeo {
     }
 }
 
-#[cfg(not(target_arch = "wasm32"))]
 /// Bump when the descriptor changes.
-const DESCRIPTOR_VERSION: &str = "uavloc-descriptor-1";
+const DESCRIPTOR_VERSION: &str = "uavloc-descriptor-2";
 
-#[cfg(not(target_arch = "wasm32"))]
 /// 64-bit FNV-1a.
 fn fnv(h: u64, bytes: &[u8]) -> u64 {
     bytes
@@ -76,51 +74,67 @@ fn fnv(h: u64, bytes: &[u8]) -> u64 {
         .fold(h, |h, &b| (h ^ u64::from(b)).wrapping_mul(0x100_0000_01b3))
 }
 
-#[cfg(not(target_arch = "wasm32"))]
-/// The descriptors of `tiles`, read from `cache_dir` when the same images were described before
-/// (keyed by their pixels), computed and written there otherwise. Returns whether it was cached.
-pub fn descriptors(tiles: &[GalleryTile], cache_dir: &Path) -> (Vec<Vec<f32>>, bool) {
+/// The key a tile's descriptor is cached under: the descriptor version and the tile's pixels.
+pub fn descriptor_key(t: &GalleryTile) -> String {
     let mut h = fnv(0xcbf2_9ce4_8422_2325, DESCRIPTOR_VERSION.as_bytes());
-    for t in tiles {
-        h = fnv(h, t.id.as_bytes());
-        h = fnv(h, t.image.as_raw());
+    h = fnv(h, &t.image.width().to_le_bytes());
+    h = fnv(h, &t.image.height().to_le_bytes());
+    format!("{:016x}", fnv(h, t.image.as_raw()))
+}
+
+/// Descriptors computed by [`describe`], with their keys, for the caller's cache.
+pub type Computed = Vec<(String, Vec<f32>)>;
+
+/// The descriptors of `tiles`: those `known` has under their [`descriptor_key`], the rest
+/// computed (and also returned as [`Computed`]).
+pub fn describe(
+    tiles: &[GalleryTile],
+    known: &dyn Fn(&str) -> Option<Vec<f32>>,
+) -> (Vec<Vec<f32>>, Computed) {
+    let keys: Vec<String> = tiles.iter().map(descriptor_key).collect();
+    let mut out: Vec<Option<Vec<f32>>> = keys.iter().map(|k| known(k)).collect();
+    let missing: Vec<usize> = (0..tiles.len()).filter(|&i| out[i].is_none()).collect();
+    let computed = crate::par::map(missing.len(), |k| {
+        crate::localize::matcher::tile_descriptor(&tiles[missing[k]].image)
+    });
+    let mut new = Vec::with_capacity(missing.len());
+    for (i, d) in missing.into_iter().zip(computed) {
+        new.push((keys[i].clone(), d.clone()));
+        out[i] = Some(d);
     }
-    let path: PathBuf = cache_dir.join(format!("{h:016x}.bin"));
-    if let Some(d) = std::fs::read(&path)
-        .ok()
-        .and_then(|b| decode(&b, tiles.len()))
-    {
-        return (d, true);
-    }
-    let d = crate::localize::describe_gallery(tiles);
-    let mut bytes = Vec::new();
-    for v in &d {
-        bytes.extend_from_slice(&(v.len() as u32).to_le_bytes());
-        for x in v {
-            bytes.extend_from_slice(&x.to_le_bytes());
-        }
-    }
-    // The cache is an optimisation: failing to write it is not an error.
-    let _ = std::fs::create_dir_all(cache_dir).and_then(|_| std::fs::write(&path, bytes));
-    (d, false)
+    (out.into_iter().flatten().collect(), new)
+}
+
+/// A descriptor as little-endian f32 bytes, and back (`None` when the length is not whole).
+pub fn encode_descriptor(d: &[f32]) -> Vec<u8> {
+    d.iter().flat_map(|x| x.to_le_bytes()).collect()
+}
+
+pub fn decode_descriptor(b: &[u8]) -> Option<Vec<f32>> {
+    (b.len().is_multiple_of(4) && !b.is_empty()).then(|| {
+        b.chunks_exact(4)
+            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+            .collect()
+    })
 }
 
 #[cfg(not(target_arch = "wasm32"))]
-fn decode(b: &[u8], n: usize) -> Option<Vec<Vec<f32>>> {
-    let mut out = Vec::with_capacity(n);
-    let mut at = 0;
-    for _ in 0..n {
-        let len = u32::from_le_bytes(b.get(at..at + 4)?.try_into().ok()?) as usize;
-        at += 4;
-        let v = b
-            .get(at..at + 4 * len)?
-            .chunks_exact(4)
-            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-            .collect();
-        at += 4 * len;
-        out.push(v);
+/// The descriptors of `tiles`, each read from `cache_dir` when the same image was described
+/// before (a file per tile, named by its [`descriptor_key`]), computed and written there
+/// otherwise. Returns whether every one was cached.
+pub fn descriptors(tiles: &[GalleryTile], cache_dir: &Path) -> (Vec<Vec<f32>>, bool) {
+    let path = |k: &str| -> PathBuf { cache_dir.join(format!("{k}.bin")) };
+    let (d, new) = describe(tiles, &|k| {
+        std::fs::read(path(k))
+            .ok()
+            .and_then(|b| decode_descriptor(&b))
+    });
+    // The cache is an optimisation: failing to write it is not an error.
+    let _ = std::fs::create_dir_all(cache_dir);
+    for (k, v) in &new {
+        let _ = std::fs::write(path(k), encode_descriptor(v));
     }
-    (at == b.len()).then_some(out)
+    (d, new.is_empty())
 }
 
 #[cfg(not(target_arch = "wasm32"))]
@@ -132,4 +146,53 @@ pub fn default_cache() -> PathBuf {
         .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cache")))
         .unwrap_or_else(std::env::temp_dir)
         .join("uavloc/descriptors")
+}
+
+#[cfg(all(test, not(target_arch = "wasm32")))]
+mod tests {
+    use super::*;
+    use crate::geo::LatLon;
+
+    fn tile(seed: u32) -> GalleryTile {
+        let image = image::RgbImage::from_fn(64, 64, |x, y| {
+            let v = ((x * 7 + y * 13 + seed * 31) % 251) as u8;
+            image::Rgb([v, v.wrapping_mul(3), 255 - v])
+        });
+        GalleryTile {
+            id: format!("t{seed}"),
+            geo: TileGeo {
+                center: LatLon { lat: 0.0, lon: 0.0 },
+                meters_per_pixel: 1.0,
+                width: 64,
+                height: 64,
+            },
+            image,
+        }
+    }
+
+    #[test]
+    fn descriptors_are_cached_per_tile_and_bad_entries_recomputed() {
+        let dir = tempfile::tempdir().unwrap();
+        let tiles = [tile(1), tile(2)];
+        let (first, cached) = descriptors(&tiles, dir.path());
+        assert!(!cached);
+        let (again, cached) = descriptors(&tiles, dir.path());
+        assert!(cached);
+        assert_eq!(first, again);
+        // A new tile beside known ones: only it is computed.
+        let more = [tile(1), tile(3)];
+        let (_, new) = describe(&more, &|k| {
+            std::fs::read(dir.path().join(format!("{k}.bin")))
+                .ok()
+                .and_then(|b| decode_descriptor(&b))
+        });
+        assert_eq!(new.len(), 1);
+        assert_eq!(new[0].0, descriptor_key(&more[1]));
+        // A truncated entry is not used.
+        let key = descriptor_key(&tiles[0]);
+        std::fs::write(dir.path().join(format!("{key}.bin")), [1u8, 2, 3]).unwrap();
+        let (fixed, cached) = descriptors(&tiles, dir.path());
+        assert!(!cached);
+        assert_eq!(fixed, first);
+    }
 }

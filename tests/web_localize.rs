@@ -3,8 +3,8 @@
 //! writes), with its accuracy asserted; and bad input named, not panicking.
 #![cfg(target_arch = "wasm32")]
 
-use js_sys::{Function, Map, Uint8Array};
-use wasm_bindgen::JsValue;
+use js_sys::{Function, Map, Reflect, Uint8Array};
+use wasm_bindgen::{JsCast, JsValue};
 use wasm_bindgen_test::*;
 
 // In a dedicated worker, like the app: the page (and the test runner polling it) stays
@@ -39,13 +39,19 @@ async fn the_demo_scene_is_localized_in_the_browser() {
     ));
     let t = web_time::Instant::now();
     let progress = Function::new_no_args("");
-    let page = uavloc::web::run::run_scene(&text, files, Map::new(), JsValue::UNDEFINED, progress)
-        .await
-        .unwrap_or_else(|e| panic!("runScene: {e:?}"));
+    let page = uavloc::web::run::run_scene(
+        &text,
+        files.clone(),
+        Map::new(),
+        JsValue::UNDEFINED,
+        progress.clone(),
+    )
+    .await
+    .unwrap_or_else(|e| panic!("runScene: {e:?}"));
     log(&format!("runScene in {:.1} s", t.elapsed().as_secs_f64()));
     // The page's JSON fields (the images beside them are Uint8Arrays).
     let field = |k: &str| -> serde_json::Value {
-        serde_wasm_bindgen::from_value(js_sys::Reflect::get(&page, &k.into()).unwrap()).unwrap()
+        serde_wasm_bindgen::from_value(Reflect::get(&page, &k.into()).unwrap()).unwrap()
     };
     let m = &field("metrics");
     log(&format!("metrics: {m}"));
@@ -60,10 +66,41 @@ async fn the_demo_scene_is_localized_in_the_browser() {
     assert_eq!(cands.len(), 10);
     assert_eq!(cands.iter().filter(|c| c["chosen"] == true).count(), 1);
     for key in ["bev_png", "overlay_png"] {
-        let b = js_sys::Reflect::get(&page, &key.into()).unwrap();
+        let b = Reflect::get(&page, &key.into()).unwrap();
         assert!(Uint8Array::new(&b).length() > 1000, "{key}");
     }
     assert_eq!(field("csv").as_str().unwrap().lines().count(), 17);
+
+    // The tile descriptors it computed, handed back as the page's cache: a second run
+    // describes no tile again and gives the same answer.
+    let computed: Map = Reflect::get(&page, &"descriptors".into())
+        .unwrap()
+        .dyn_into()
+        .unwrap();
+    assert!(computed.size() >= 10, "{} descriptors", computed.size());
+    let options = js_sys::Object::new();
+    Reflect::set(&options, &"descriptors".into(), &computed).unwrap();
+    let t = web_time::Instant::now();
+    let again = uavloc::web::run::run_scene(&text, files, Map::new(), options.into(), progress)
+        .await
+        .unwrap_or_else(|e| panic!("runScene with cached descriptors: {e:?}"));
+    log(&format!(
+        "runScene with cached descriptors in {:.1} s",
+        t.elapsed().as_secs_f64()
+    ));
+    let fresh: Map = Reflect::get(&again, &"descriptors".into())
+        .unwrap()
+        .dyn_into()
+        .unwrap();
+    assert_eq!(fresh.size(), 0);
+    let result2: serde_json::Value =
+        serde_wasm_bindgen::from_value(Reflect::get(&again, &"result".into()).unwrap()).unwrap();
+    assert_eq!(result2["frames"], field("result")["frames"]);
+    assert!(
+        result2["timings_ms"].get("gallery (cached)").is_some(),
+        "{}",
+        result2["timings_ms"]
+    );
 }
 
 /// `runScene`'s error message (it must fail).

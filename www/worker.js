@@ -1,9 +1,10 @@
 // The pipeline's Web Worker: fetches the gallery's XYZ tiles (concurrency limit, timeout,
 // retries; failed tiles are reported and the run goes on with what arrived), loads the VGGT
-// weights when that engine is chosen (www/weights.js), then runs the wasm pipeline, posting
-// progress. The page cancels by terminating the worker.
+// weights when that engine is chosen (www/weights.js), then runs the wasm pipeline with the tile
+// descriptors kept in IndexedDB (www/descriptors.js), posting progress. The page cancels by terminating the worker.
 import init, { xyzTiles, runScene } from "../pkg/uavloc.js";
 import * as weightsStore from "./weights.js";
+import * as descriptorStore from "./descriptors.js";
 
 const CONCURRENCY = 6;
 const TIMEOUT_MS = 15000;
@@ -106,7 +107,10 @@ onmessage = async (e) => {
       }
     }
     const failed = await fetchTiles(m.sceneJson, m.files, m.base);
+    options.descriptors = await descriptorStore.load();
     const page = await runScene(m.sceneJson, m.files, failed, options, (stage, share) => postMessage({ kind: "progress", stage, share }));
+    await descriptorStore.save(page.descriptors);
+    delete page.descriptors;
     postMessage({ kind: "done", page, ms: performance.now() - t0 });
   } catch (err) {
     postMessage({ kind: "error", text: String(err.message || err) });

@@ -98,11 +98,6 @@ pub struct Localization {
     pub timings_ms: Vec<(&'static str, f64)>,
 }
 
-/// Descriptors of every gallery tile (computed once per gallery and cached by the caller).
-pub fn describe_gallery(tiles: &[GalleryTile]) -> Vec<Vec<f32>> {
-    crate::par::map(tiles.len(), |i| matcher::tile_descriptor(&tiles[i].image))
-}
-
 fn now() -> web_time::Instant {
     web_time::Instant::now()
 }

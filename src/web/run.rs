@@ -10,7 +10,7 @@ use crate::reconstruct::{AnyEngine, ClassicalEngine};
 use crate::result::LocResult;
 use crate::scene::{self, Gallery as SceneGallery, LoadedScene, Memory, xyz};
 use image::{ImageFormat, RgbImage};
-use js_sys::{Array, Function, Map, Reflect, Uint8Array};
+use js_sys::{Array, Float32Array, Function, Map, Reflect, Uint8Array};
 use serde::{Deserialize, Serialize};
 use wasm_bindgen::prelude::*;
 
@@ -78,7 +78,9 @@ impl RunOptions {
 /// text of its config.json; VGGT-1B by default).
 /// `progress(stage, share)` is called along the way. Returns what the page shows: `result`
 /// (uavloc-result/1), `geojson`, `metrics` (with ground truth), `candidates`, `bev`, `truth`,
-/// `warnings`, and the images `bev_png`, `overlay_png` and each candidate's `thumb`.
+/// `warnings`, the images `bev_png`, `overlay_png` and each candidate's `thumb`, and
+/// `descriptors`: the tile descriptors it computed (a Map like `options.descriptors`), for the
+/// page to keep. Descriptors in `options.descriptors` are not computed again.
 #[wasm_bindgen(js_name = runScene)]
 pub async fn run_scene(
     scene_json: &str,
@@ -87,6 +89,7 @@ pub async fn run_scene(
     options: JsValue,
     progress: Function,
 ) -> Result<JsValue, JsValue> {
+    let (known, options) = take_descriptors(&options).map_err(js_err)?;
     let (choice, options) = vggt::choose(&options).map_err(js_err)?;
     let opts: RunOptions = if options.is_undefined() || options.is_null() {
         RunOptions::default()
@@ -125,11 +128,21 @@ pub async fn run_scene(
     report("gallery", 0.0);
     let t = web_time::Instant::now();
     let (tiles, warnings) = crate::gallery::load(&s).map_err(js_err)?;
-    let descriptors = crate::localize::describe_gallery(&tiles);
+    let (descriptors, new) = crate::gallery::describe(&tiles, &|k| {
+        let v = known.get(&k.into());
+        v.dyn_ref::<Float32Array>().map(Float32Array::to_vec)
+    });
     let gallery = Gallery {
+        stage: (
+            if new.is_empty() {
+                "gallery (cached)"
+            } else {
+                "gallery"
+            },
+            t.elapsed().as_secs_f64() * 1e3,
+        ),
         tiles,
         descriptors,
-        stage: ("gallery", t.elapsed().as_secs_f64() * 1e3),
         warnings,
     };
     let run = pipeline::run(&s, &clip, &engine, gallery, &opts, &mut report).await;
@@ -138,7 +151,33 @@ pub async fn run_scene(
     }
     let mut run = run.map_err(js_err)?;
     run.warnings.splice(0..0, engine_warnings);
-    page(&s, &run)
+    let out = page(&s, &run)?;
+    let computed = Map::new();
+    for (k, v) in new {
+        computed.set(&k.into(), &Float32Array::from(&v[..]));
+    }
+    Reflect::set(&out, &"descriptors".into(), &computed)?;
+    Ok(out)
+}
+
+/// Splits `options.descriptors` (a Map from [`crate::gallery::descriptor_key`] to a
+/// Float32Array: the page's cache) from the other options.
+fn take_descriptors(options: &JsValue) -> Result<(Map, JsValue), String> {
+    if !options.is_object() {
+        return Ok((Map::new(), options.clone()));
+    }
+    let rest = js_sys::Object::assign(&js_sys::Object::new(), options.unchecked_ref());
+    let v = Reflect::get(&rest, &"descriptors".into())
+        .map_err(|_| "options.descriptors: unreadable".to_string())?;
+    let _ = Reflect::delete_property(&rest, &"descriptors".into());
+    let known = if v.is_undefined() || v.is_null() {
+        Map::new()
+    } else {
+        v.dyn_into::<Map>().map_err(|_| {
+            "options.descriptors: expected a Map from tile keys to Float32Array".to_string()
+        })?
+    };
+    Ok((known, rest.into()))
 }
 
 #[derive(Serialize)]
