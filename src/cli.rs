@@ -133,8 +133,9 @@ enum Command {
     },
     /// Run a benchmark suite: `standard` generates (and caches) 24 synthetic scenes across
     /// seeds, trajectories, altitudes and latitudes; `university1652` and `sues200` read those
-    /// datasets' layouts from --data. Writes OUT/bench.json. The localizer is not built yet: the
-    /// suite is prepared and that is reported.
+    /// datasets' layouts from --data (listed, not localized: they have no tile geography).
+    /// The standard suite is reconstructed and localized scene by scene; per-scene rows (peak,
+    /// agreement, confidence) and the metrics go to OUT/bench.json.
     Bench {
         #[arg(long, value_enum, default_value_t = Suite::Standard)]
         suite: Suite,
