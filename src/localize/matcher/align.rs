@@ -85,24 +85,14 @@ pub fn align(bev: &Raster, tile: &RgbImage) -> Option<Alignment> {
     let scout = coarse.halved();
     if scout.tile.w().min(scout.tile.h()) >= MIN_SCOUT_SIDE {
         let spectra = BevSpectra::new(&scout.bev, scout.tile.w().max(scout.tile.h()), &mut fft);
-        let mut scouted: Vec<(f64, Sim)> = sweep
-            .iter()
-            .filter_map(|&(t, s)| screen(&scout, &spectra, t, s, &mut fft))
-            .collect();
-        scouted.sort_by(|a, b| b.0.total_cmp(&a.0));
-        sweep = scouted
+        sweep = screen_all(&scout, &spectra, &sweep, &mut fft)
             .iter()
             .take(SCOUTED)
             .map(|(_, sim)| (sim.theta, sim.scale))
             .collect();
     }
-    let hyps = [peaks, sweep].concat();
     let bev_spectra = BevSpectra::new(&coarse.bev, coarse.tile.w().max(coarse.tile.h()), &mut fft);
-    let mut screened: Vec<(f64, Sim)> = hyps
-        .iter()
-        .filter_map(|&(t, s)| screen(&coarse, &bev_spectra, t, s, &mut fft))
-        .collect();
-    screened.sort_by(|a, b| b.0.total_cmp(&a.0));
+    let screened = screen_all(&coarse, &bev_spectra, &[peaks, sweep].concat(), &mut fft);
     let refined = |sim: Sim| {
         let sim = refine(&mid, sim, 20)?;
         Some((ncc(&mid, &sim)?, sim))
@@ -483,7 +473,22 @@ impl BevSpectra {
     }
 }
 
-/// Best translation for (θ, s) by masked NCC at the coarse level: (NCC, similarity).
+/// [`screen`] for each (θ, s) hypothesis, best NCC first.
+fn screen_all(
+    level: &Level,
+    spectra: &BevSpectra,
+    hyps: &[(f64, f64)],
+    fft: &mut FftPlanner<f64>,
+) -> Vec<(f64, Sim)> {
+    let mut out: Vec<(f64, Sim)> = hyps
+        .iter()
+        .filter_map(|&(t, s)| screen(level, spectra, t, s, fft))
+        .collect();
+    out.sort_by(|a, b| b.0.total_cmp(&a.0));
+    out
+}
+
+/// Best translation for (θ, s) by masked NCC at `level`: (NCC, similarity).
 fn screen(
     level: &Level,
     spectra: &BevSpectra,
