@@ -95,7 +95,7 @@ pub struct Variant {
 }
 
 /// The default method, or the ablation: 0–3 refinement iterations, then no / geometric /
-/// feature validation (each with one refinement).
+/// feature validation (each with the base options' refinement rounds).
 pub fn variants(ablation: bool, base: &LocalizeOptions) -> Vec<Variant> {
     let v = |name: String, f: &dyn Fn(&mut LocalizeOptions)| {
         let mut options = base.clone();
@@ -195,4 +195,81 @@ pub fn run(
         }
     }
     rows
+}
+
+/// The gallery-size benchmark's scene: the standard suite's seed-2 orbit, its gallery padded
+/// with 44 distractor worlds to 201 tiles.
+pub fn gallery_size_config() -> SynthConfig {
+    SynthConfig {
+        distractors: 44,
+        ..standard_suite()[1].clone()
+    }
+}
+
+/// Query-time cost of one gallery size.
+pub struct SizeRow {
+    pub tiles: usize,
+    /// Localization (ground plane to absolute poses), the fastest of the repeats.
+    pub localize_s: f64,
+    pub score: Option<SceneScore>,
+}
+
+/// The gallery-size benchmark's figures.
+pub struct GallerySize {
+    pub reconstruct_s: f64,
+    /// Every tile's descriptor computed afresh (no cache), and the tile count.
+    pub descriptors_s: f64,
+    pub gallery_tiles: usize,
+    pub rows: Vec<SizeRow>,
+}
+
+/// Reconstructs the scene once, describes its whole gallery without the cache, then localizes
+/// it against the first n tiles (the true site's come first) for each n in `sizes`, keeping the
+/// fastest of `repeats` runs.
+pub fn gallery_size(dir: &Path, sizes: &[usize], repeats: usize) -> Result<GallerySize, String> {
+    let s = crate::scene::load(dir).map_err(|e| e.to_string())?;
+    let clip = s.clip()?;
+    let (tiles, _) = crate::gallery::load(&s)?;
+    let t = web_time::Instant::now();
+    let rec = ClassicalEngine::default()
+        .run(&clip, &mut |_, _| true)
+        .map_err(|e| e.to_string())?;
+    let reconstruct_s = t.elapsed().as_secs_f64();
+    let t = web_time::Instant::now();
+    let (descriptors, _) = crate::gallery::describe(&tiles, &|_| None);
+    let descriptors_s = t.elapsed().as_secs_f64();
+    let mut rows = Vec::new();
+    for &n in sizes.iter().filter(|&&n| n <= tiles.len()) {
+        let (mut best, mut score) = (f64::INFINITY, None);
+        for _ in 0..repeats.max(1) {
+            let t = web_time::Instant::now();
+            let loc = localize(
+                &rec,
+                &tiles[..n],
+                &descriptors[..n],
+                &LocalizeOptions::default(),
+                &mut |_, _| true,
+            );
+            best = best.min(t.elapsed().as_secs_f64());
+            let r = pipeline::result(
+                &s.scene,
+                &rec,
+                loc.as_ref().map_err(String::as_str),
+                &tiles[..n],
+                &[],
+            );
+            score = crate::metrics::score(&s.scene, &s.footprints, &r, "result").ok();
+        }
+        rows.push(SizeRow {
+            tiles: n,
+            localize_s: best,
+            score,
+        });
+    }
+    Ok(GallerySize {
+        reconstruct_s,
+        descriptors_s,
+        gallery_tiles: tiles.len(),
+        rows,
+    })
 }

@@ -104,8 +104,8 @@ enum Command {
         /// Candidates aligned and validated.
         #[arg(long, default_value_t = 10)]
         top_k: usize,
-        /// BEV refinement iterations (0–3).
-        #[arg(long, default_value_t = 1)]
+        /// BEV refinement iterations (0–3; on the synthetic suite 0 localizes most scenes).
+        #[arg(long, default_value_t = LocalizeOptions::default().refine)]
         refine: usize,
         #[arg(long, value_enum, default_value_t = Validation::Both)]
         validation: Validation,
@@ -160,6 +160,9 @@ enum Command {
         /// (each scene reconstructed once).
         #[arg(long)]
         ablation: bool,
+        /// BEV refinement iterations (0–3) of the method (the ablation varies them itself).
+        #[arg(long, default_value_t = LocalizeOptions::default().refine)]
+        refine: usize,
         /// Only the first N scenes of the suite.
         #[arg(long)]
         limit: Option<usize>,
@@ -215,6 +218,8 @@ enum Command {
 #[derive(Clone, Copy, Debug, ValueEnum)]
 enum Suite {
     Standard,
+    /// One standard-suite scene against galleries of 25 to 201 tiles: query time per tile.
+    GallerySize,
     University1652,
     Sues200,
 }
@@ -594,10 +599,14 @@ fn run(cli: Cli) -> Result<()> {
             height,
             clip,
             ablation,
+            refine,
             limit,
         } => {
             if matches!(engine, Engine::Vggt) {
                 bail!("--engine vggt: bench runs the classical engine");
+            }
+            if refine > 3 {
+                bail!("--refine {refine}: at most 3 iterations");
             }
             let started = web_time::Instant::now();
             let mut summary = serde_json::Value::Null;
@@ -611,7 +620,11 @@ fn run(cli: Cli) -> Result<()> {
                     };
                     let cfgs = &cfgs[..limit.unwrap_or(cfgs.len()).min(cfgs.len())];
                     let prepared = crate::bench::prepare(&cache, cfgs, &mut log)?;
-                    let variants = crate::bench::variants(ablation, &LocalizeOptions::default());
+                    let base = LocalizeOptions {
+                        refine,
+                        ..LocalizeOptions::default()
+                    };
+                    let variants = crate::bench::variants(ablation, &base);
                     println!(
                         "scene                         variant               R@1   GPE med   HE med  MSR@10  peak agree  conf   time"
                     );
@@ -685,6 +698,56 @@ fn run(cli: Cli) -> Result<()> {
                     summary = serde_json::json!({"table": table, "rows": per_scene});
                     prepared
                         .into_iter()
+                        .map(|p| serde_json::json!({"name": p.name, "dir": p.dir, "seconds": p.seconds, "cached": p.cached}))
+                        .collect()
+                }
+                Suite::GallerySize => {
+                    let cfg = crate::bench::gallery_size_config();
+                    let root = cache.join("gallery-size");
+                    let mut log = |p: &crate::bench::Prepared| {
+                        let how = if p.cached { "cached" } else { "generated" };
+                        println!("  {:<28} {how} in {:.2} s", p.name, p.seconds);
+                    };
+                    let p = crate::bench::prepare(&root, &[cfg], &mut log)?;
+                    let g = crate::bench::gallery_size(&p[0].dir, &[25, 50, 100, 201], 3)
+                        .map_err(anyhow::Error::msg)?;
+                    println!(
+                        "reconstruction {:.2} s; descriptors of {} tiles {:.2} s ({:.1} ms a tile, apart)",
+                        g.reconstruct_s,
+                        g.gallery_tiles,
+                        g.descriptors_s,
+                        1e3 * g.descriptors_s / g.gallery_tiles as f64
+                    );
+                    println!("tiles  localize  whole (with reconstruction)  R@1  GPE med");
+                    let mut rows = Vec::new();
+                    for r in &g.rows {
+                        let m = r
+                            .score
+                            .as_ref()
+                            .map(|s| metrics::aggregate(std::slice::from_ref(s)));
+                        let gpe = m.as_ref().and_then(|m| m["gpe_m"]["median"].as_f64());
+                        println!(
+                            "{:>5} {:>8.2} s {:>10.2} s {:>21} {:>8}",
+                            r.tiles,
+                            r.localize_s,
+                            g.reconstruct_s + r.localize_s,
+                            m.as_ref().map_or("—".into(), |m| m["r@1"].to_string()),
+                            gpe.map_or("—".into(), |x| format!("{x:.2} m"))
+                        );
+                        rows.push(serde_json::json!({"tiles": r.tiles, "localize_s": r.localize_s, "score": m}));
+                    }
+                    let (a, b) = (g.rows.first(), g.rows.last());
+                    let per_tile_ms = a.zip(b).filter(|(a, b)| b.tiles > a.tiles).map(|(a, b)| {
+                        1e3 * (b.localize_s - a.localize_s) / (b.tiles - a.tiles) as f64
+                    });
+                    if let Some(ms) = per_tile_ms {
+                        println!("each extra tile: {ms:.2} ms at query time");
+                    }
+                    summary = serde_json::json!({
+                        "reconstruct_s": g.reconstruct_s, "descriptors_s": g.descriptors_s,
+                        "gallery_tiles": g.gallery_tiles, "per_tile_ms": per_tile_ms, "rows": rows,
+                    });
+                    p.into_iter()
                         .map(|p| serde_json::json!({"name": p.name, "dir": p.dir, "seconds": p.seconds, "cached": p.cached}))
                         .collect()
                 }

@@ -1,7 +1,7 @@
 // The app page: loads a clip (demo, video, images, scene folder or zip), runs the pipeline in a
 // Web Worker (www/worker.js) and shows the results on the Leaflet map drawn by the wasm module.
 // User-provided text only reaches the page through textContent.
-import init, { version, parseScene, initMap, mapBounds, showResults, unzipScene } from "../pkg/uavloc.js";
+import init, { version, parseScene, initMap, mapBounds, showResults, unzipScene, drawArea, showArea } from "../pkg/uavloc.js";
 import { sampleVideo, imageScene, LIMITS } from "./clip.js";
 import { vggt, setupVggt, onWeights, stopped } from "./vggt.js";
 
@@ -128,7 +128,7 @@ function satelliteForm() {
   const num = (id) => Number($(id).value);
   const bbox = { west: num("bb-w"), south: num("bb-s"), east: num("bb-e"), north: num("bb-n") };
   if (["bb-w", "bb-s", "bb-e", "bb-n"].some((id) => $(id).value === "")) {
-    throw new Error("set the search area (W, S, E, N) or press “Use the map view as search area”");
+    throw new Error("set the search area: type W, S, E, N, draw it on the map or use the map view");
   }
   const url = checkedUrl();
   return { kind: "xyz", url, zoom: num("xyz-zoom"), bbox, crop_px: num("xyz-crop"), stride_px: num("xyz-stride") };
@@ -363,13 +363,26 @@ async function main() {
     drop.classList.remove("over");
     return loadDropped(e.dataTransfer.files);
   }));
-  $("use-view").addEventListener("click", guard(() => {
-    const b = mapBounds();
-    $("bb-w").value = b.west.toFixed(6);
-    $("bb-s").value = b.south.toFixed(6);
-    $("bb-e").value = b.east.toFixed(6);
-    $("bb-n").value = b.north.toFixed(6);
+  const BOX = ["bb-w", "bb-s", "bb-e", "bb-n"];
+  const setArea = (b) => {
+    [b.west, b.south, b.east, b.north].forEach((v, i) => { $(BOX[i]).value = v.toFixed(6); });
+    showArea(b);
+  };
+  $("use-view").addEventListener("click", guard(() => setArea(mapBounds())));
+  $("draw-area").addEventListener("click", guard(() => {
+    message("drag a rectangle on the map to set the search area", "info");
+    drawArea(setArea);
   }));
+  // Typed bounds are outlined on the map once all four are numbers.
+  for (const id of BOX) {
+    $(id).addEventListener("change", guard(() => {
+      const v = BOX.map((k) => $(k).value);
+      if (v.every((x) => x !== "" && Number.isFinite(Number(x)))) {
+        const [west, south, east, north] = v.map(Number);
+        showArea({ west, south, east, north });
+      }
+    }));
+  }
   $("xyz-url").addEventListener("change", guard(() => {
     initMap("map", checkedUrl(), Number($("xyz-zoom").value), null, NaN, NaN, 0);
   }));

@@ -49,7 +49,7 @@ impl Default for LocalizeOptions {
     fn default() -> Self {
         LocalizeOptions {
             top_k: 10,
-            refine: 1,
+            refine: 0,
             validation: Validation::Both,
             altitudes_m: (0..7).map(|k| 50.0 * 2f64.sqrt().powi(k)).collect(),
             max_bev_px: 1024,
@@ -212,25 +212,18 @@ pub fn localize(
                 Some(n) => vec![n.1],
                 None => nearest_scales(&queries, best[i].1),
             };
-            scales
-                .iter()
-                .map(|&m| {
-                    let k = shrink(cell * m, tiles[i].geo.meters_per_pixel);
-                    align_candidate(
-                        &rec.points,
-                        &fit.plane,
-                        &centroid,
-                        &towards,
-                        i,
-                        &tiles[i],
-                        m,
-                        k,
-                        best[i].0,
-                        &frame,
-                    )
-                })
-                .max_by(|a, b| peak_of(&a.0).total_cmp(&peak_of(&b.0)))
-                .expect("at least one scale hypothesis")
+            align_candidate(
+                &rec.points,
+                &fit.plane,
+                &centroid,
+                &towards,
+                i,
+                &tiles[i],
+                &scales,
+                cell,
+                best[i].0,
+                &frame,
+            )
         });
         let valid: Vec<f64> = cands
             .iter()
@@ -347,9 +340,17 @@ pub fn localize(
             let more = crate::par::map(jobs.len(), |k| {
                 let (i, half) = jobs[k];
                 let pts = half.map_or(&rec.points[..], |h| &halves[h][..]);
-                let s = shrink(cell * m, tiles[i].geo.meters_per_pixel);
                 let (c2, f2) = align_candidate(
-                    pts, &fit.plane, &centroid, &towards, i, &tiles[i], m, s, best[i].0, &frame,
+                    pts,
+                    &fit.plane,
+                    &centroid,
+                    &towards,
+                    i,
+                    &tiles[i],
+                    &[m],
+                    cell,
+                    best[i].0,
+                    &frame,
                 );
                 let mut v = placement(&c2, &f2, tiles, g.center);
                 if half.is_some() {
@@ -481,10 +482,6 @@ fn placement(
     }
 }
 
-fn peak_of(c: &Candidate) -> f32 {
-    c.alignment.map_or(-1.0, |a| a.peak)
-}
-
 /// Tile pixels per BEV pixel for alignment: the BEV's own density-limited resolution (metres
 /// per cell) over the tile's, at least 1.
 fn shrink(bev_cell_m: f64, tile_mpp: f64) -> u32 {
@@ -559,9 +556,10 @@ fn rotate_to_north(f: &BevFrame, a: &Alignment) -> Vector3<f64> {
     f.north * c - f.east * s
 }
 
-/// Draws the BEV for one candidate at `k` tile pixels per BEV pixel (metres per unit `m`), two
-/// tile sides across, upsamples it to the matcher's working resolution and aligns it with the
-/// tile shrunk as much; the alignment is returned in full tile pixels.
+/// Draws the BEV for one candidate under each metres-per-unit hypothesis `ms` (at the tile
+/// pixels per BEV cell that the first BEV's `cell` gives, two tile sides across), upsamples it
+/// to the matcher's working resolution and aligns it with the tile shrunk as much, keeping the
+/// best hypothesis; the alignment is returned in full tile pixels.
 #[allow(clippy::too_many_arguments)]
 fn align_candidate(
     points: &[crate::reconstruct::Point],
@@ -570,45 +568,60 @@ fn align_candidate(
     towards: &Vector3<f64>,
     i: usize,
     tile: &GalleryTile,
-    m: f64,
-    k: u32,
+    ms: &[f64],
+    cell: f64,
     retrieval: f32,
     fallback: &BevFrame,
 ) -> (Candidate, BevFrame) {
     let g = &tile.geo;
     // The points set the BEV's resolution (k tile pixels a cell); the matcher works on a tile
     // of at least ALIGN_SIDE pixels (ka tile pixels a BEV pixel).
-    let ka = k.min((g.width.max(g.height) / ALIGN_SIDE).max(1));
-    let side = (2 * g.width.max(g.height) / k).clamp(32, 1024);
-    let cell = f64::from(k) * g.meters_per_pixel / m;
-    let up = (2 * g.width.max(g.height) / ka).clamp(32, 2048);
-    let up_cell = cell * f64::from(side) / f64::from(up);
-    let frames = BevFrame::new(plane, centroid, towards, cell, side, side)
-        .zip(BevFrame::new(plane, centroid, towards, up_cell, up, up));
-    let frame = frames.map_or(
-        BevFrame {
-            cell: f64::NAN,
-            ..*fallback
-        },
-        |f| f.1,
-    );
-    let small = image::imageops::resize(
-        &tile.image,
-        (g.width / ka).max(16),
-        (g.height / ka).max(16),
-        image::imageops::FilterType::Triangle,
-    );
-    let alignment = frames.map(|(drawn, _)| {
-        let r = upsample(&raster_of(&rasterise(points, &drawn)), up);
-        matcher::align(&r, &small).map(|a| Alignment {
-            scale: a.scale * f64::from(g.width) / f64::from(small.width()),
-            t: a.t
-                .map(|v| v * f64::from(g.width) / f64::from(small.width())),
-            ..a
+    let drawn: Vec<(f64, BevFrame, Raster, RgbImage)> = ms
+        .iter()
+        .filter_map(|&m| {
+            let k = shrink(cell * m, g.meters_per_pixel);
+            let ka = k.min((g.width.max(g.height) / ALIGN_SIDE).max(1));
+            let side = (2 * g.width.max(g.height) / k).clamp(32, 1024);
+            let k_cell = f64::from(k) * g.meters_per_pixel / m;
+            let up = (2 * g.width.max(g.height) / ka).clamp(32, 2048);
+            let up_cell = k_cell * f64::from(side) / f64::from(up);
+            let drawn = BevFrame::new(plane, centroid, towards, k_cell, side, side)?;
+            let frame = BevFrame::new(plane, centroid, towards, up_cell, up, up)?;
+            let r = upsample(&raster_of(&rasterise(points, &drawn)), up);
+            let small = image::imageops::resize(
+                &tile.image,
+                (g.width / ka).max(16),
+                (g.height / ka).max(16),
+                image::imageops::FilterType::Triangle,
+            );
+            Some((m, frame, r, small))
         })
+        .collect();
+    let pairs: Vec<(&Raster, &RgbImage)> = drawn.iter().map(|d| (&d.2, &d.3)).collect();
+    let best = matcher::align_best(&pairs).map(|(j, a)| {
+        let f = f64::from(g.width) / f64::from(drawn[j].3.width());
+        let a = Alignment {
+            scale: a.scale * f,
+            t: a.t.map(|v| v * f),
+            ..a
+        };
+        (a, drawn[j].1)
     });
-    let alignment = alignment.flatten();
-    let meters_per_unit = alignment.map_or(m, |a| a.scale * g.meters_per_pixel / frame.cell);
+    let m0 = ms.first().copied().unwrap_or(f64::NAN);
+    let (alignment, frame) = match best {
+        Some((a, frame)) => (Some(a), frame),
+        None => (
+            None,
+            drawn.first().map_or(
+                BevFrame {
+                    cell: f64::NAN,
+                    ..*fallback
+                },
+                |d| d.1,
+            ),
+        ),
+    };
+    let meters_per_unit = alignment.map_or(m0, |a| a.scale * g.meters_per_pixel / frame.cell);
     (
         Candidate {
             tile: i,

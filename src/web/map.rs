@@ -140,13 +140,20 @@ pub fn init_map(
     })
 }
 
-/// The map's current view as `{west, south, east, north}` (the search area "as seen").
-#[wasm_bindgen(js_name = mapBounds)]
-pub fn map_bounds() -> Result<JsValue, JsValue> {
+/// Runs `f` on the map; an error when it is not initialised.
+pub(super) fn with_map<R>(f: impl FnOnce(&Map) -> R) -> Result<R, JsValue> {
     STATE.with(|st| {
         let st = st.borrow();
         let s = st.as_ref().ok_or("the map is not initialised")?;
-        let b = s.map.get_bounds();
+        Ok(f(&s.map))
+    })
+}
+
+/// The map's current view as `{west, south, east, north}` (the search area "as seen").
+#[wasm_bindgen(js_name = mapBounds)]
+pub fn map_bounds() -> Result<JsValue, JsValue> {
+    with_map(|map| {
+        let b = map.get_bounds();
         let (sw, ne) = (b.get_south_west(), b.get_north_east());
         let bbox = BBox {
             west: sw.lng(),
@@ -155,7 +162,7 @@ pub fn map_bounds() -> Result<JsValue, JsValue> {
             north: ne.lat(),
         };
         serde_wasm_bindgen::to_value(&bbox).map_err(|e| JsValue::from_str(&e.to_string()))
-    })
+    })?
 }
 
 /// Draws a run's results (replacing the previous run's) and fits the view to them.

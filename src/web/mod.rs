@@ -1,6 +1,7 @@
 //! The wasm entry points (browser only): [`run`] is what the app's Web Worker calls, [`map`]
-//! draws the results on the page's Leaflet map.
+//! draws the results on the page's Leaflet map, [`area`] the search area on it.
 
+pub mod area;
 pub mod map;
 pub mod run;
 mod vggt;

@@ -1,6 +1,7 @@
 // End-to-end test of the web app: serves it with `uavloc serve`, opens it in headless Chromium
 // (playwright-core driving /usr/bin/chromium), runs the demo, waits for the trajectory and checks
-// the page; then feeds it a video it cannot decode and checks that it says so and stays usable;
+// the page; draws a search area on the map; then feeds it a video it cannot decode, too many
+// images and an image over the size limit, and checks that it says so and stays usable;
 // then runs the demo with the VGGT engine on the vggt-tiny fixture's weights (served under
 // /scene/vggt-tiny/), loads them again from browser storage, forgets them, and asks for a URL
 // that answers 404.
@@ -82,6 +83,8 @@ try {
   await page.screenshot({ path: shot, fullPage: true });
   console.log(`e2e: screenshot ${shot}`);
 
+  await drawArea(page);
+
   // A "video" the browser cannot decode: a clear message, and the page still works.
   for (const [id, v] of [["bb-w", "8.54"], ["bb-s", "47.37"], ["bb-e", "8.55"], ["bb-n", "47.38"]]) {
     await page.fill(`#${id}`, v);
@@ -94,6 +97,7 @@ try {
   console.log(`e2e: broken video: "${msg}"`);
   if (!/cannot decode|could not open/.test(msg)) fail(`unclear message for a broken video: ${msg}`);
   if (await page.isDisabled("#demo")) fail("the demo button is disabled after a bad upload");
+  await uploadLimits(page);
   await vggtRun(page);
   const real = consoleErrors.filter((e) => !e.includes("favicon"));
   if (real.length) console.log(`e2e: console errors: ${real.join(" | ")}`);
@@ -116,6 +120,44 @@ async function runEnd(page) {
     const msgs = await page.$$eval("#messages li", (l) => l.map((m) => m.textContent));
     throw new Error(`no end of the run in ${RUN_TIMEOUT_MS / 1000} s: stage "${stage}"; ${msgs.join(" | ")}: ${e.message}`);
   }
+}
+
+// "Draw the search area", then a drag on the map: the four bounds filled in, one outline drawn.
+async function drawArea(page) {
+  await page.click("#draw-area");
+  const box = await page.locator("#map").boundingBox();
+  await page.mouse.move(box.x + 0.3 * box.width, box.y + 0.3 * box.height);
+  await page.mouse.down();
+  await page.mouse.move(box.x + 0.6 * box.width, box.y + 0.5 * box.height, { steps: 6 });
+  await page.mouse.up();
+  const [w, s, e, n] = await page.evaluate(() => ["bb-w", "bb-s", "bb-e", "bb-n"]
+    .map((id) => Number(document.getElementById(id).value)));
+  const outlines = await page.$$eval(".uavloc-area", (l) => l.length);
+  console.log(`e2e: drawn search area W ${w} S ${s} E ${e} N ${n}, ${outlines} outline`);
+  if (!(w < e && s < n)) fail(`the drawn area is not a rectangle: ${[w, s, e, n]}`);
+  if (outlines !== 1) fail(`expected one search-area outline, found ${outlines}`);
+}
+
+// Uploads over the limits get a message that names the limit, and the page stays usable.
+async function uploadLimits(page) {
+  const dir = join(tmpdir(), "uavloc-limits");
+  mkdirSync(dir, { recursive: true });
+  const many = Array.from({ length: 65 }, (_, i) => {
+    const f = join(dir, `f${String(i).padStart(2, "0")}.jpg`);
+    writeFileSync(f, Buffer.from([0xff, 0xd8, 0xff, 0xd9]));
+    return f;
+  });
+  const big = join(dir, "big.jpg");
+  writeFileSync(big, Buffer.alloc(51 << 20));
+  for (const [files, want] of [[many, /65 images; at most 64 frames/], [[big, many[0]], /big\.jpg is over 50 MB/]]) {
+    await page.$eval("#messages", (e) => e.replaceChildren());
+    await page.setInputFiles("#files", files);
+    await page.waitForSelector("#messages .error", { timeout: 30000 });
+    const msg = await page.textContent("#messages .error");
+    console.log(`e2e: upload limit: "${msg}"`);
+    if (!want.test(msg)) fail(`unclear message for an upload over the limits: ${msg}`);
+  }
+  if (await page.isDisabled("#demo")) fail("the demo button is disabled after an upload over the limits");
 }
 
 async function vggtInfo(page, pattern) {

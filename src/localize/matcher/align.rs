@@ -17,7 +17,7 @@ use rustfft::FftPlanner;
 use rustfft::num_complex::Complex;
 use std::f64::consts::PI;
 
-type C64 = Complex<f64>;
+type C64 = Complex<f32>;
 
 /// The similarity taking BEV pixels into tile pixels, `x_tile = scale·R(theta)·x_bev + t`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -57,72 +57,116 @@ const MIN_SCOUT_SIDE: usize = 24;
 
 /// Aligns a BEV raster to a tile; `None` when either image is unusable or nothing overlaps.
 pub fn align(bev: &Raster, tile: &RgbImage) -> Option<Alignment> {
-    let mask = bev.checked_mask()?;
-    let side = tile.width().max(tile.height()) as f64;
-    if side < 16.0 || bev.rgb.width() < 16 || bev.rgb.height() < 16 {
-        return None;
-    }
-    let f_fine = (side / FINE_SIDE).max(1.0);
-    let bev_fine = downsample(&to_weighted(&bev.rgb, Some(mask)), f_fine as f32);
-    let tile_fine = downsample(&to_weighted(tile, None), f_fine as f32);
-    let fine = Level {
-        bev: EdgeImage::new(&bev_fine),
-        tile: EdgeImage::new(&tile_fine),
-        factor: f_fine,
-    };
-    let mid = fine.halved();
-    let coarse = mid.halved();
-    let mut fft = FftPlanner::<f64>::new();
-    // Hypotheses: the log-polar peaks, and a sweep of headings and scales (the spectra alone
-    // often miss the heading), each with its three other quarter turns. The sweep is scouted at
-    // a quarter of the middle level (when the tile is large enough there) and its best SCOUTED
-    // join the peaks at the coarse level.
-    let peaks = quarter_turns(&log_polar_peaks(&mid.bev, &mid.tile, &mut fft), &[]);
-    let sweep: Vec<(f64, f64)> = (0..(90.0 / SWEEP_STEP_DEG) as usize)
-        .flat_map(|a| SWEEP_SCALES.map(|s| ((a as f64 * SWEEP_STEP_DEG).to_radians(), s)))
-        .collect();
-    let mut sweep = quarter_turns(&sweep, &peaks);
-    let scout = coarse.halved();
-    if scout.tile.w().min(scout.tile.h()) >= MIN_SCOUT_SIDE {
-        let spectra = BevSpectra::new(&scout.bev, scout.tile.w().max(scout.tile.h()), &mut fft);
-        sweep = screen_all(&scout, &spectra, &sweep, &mut fft)
-            .iter()
-            .take(SCOUTED)
-            .map(|(_, sim)| (sim.theta, sim.scale))
-            .collect();
-    }
-    let bev_spectra = BevSpectra::new(&coarse.bev, coarse.tile.w().max(coarse.tile.h()), &mut fft);
-    let screened = screen_all(&coarse, &bev_spectra, &[peaks, sweep].concat(), &mut fft);
-    let refined = |sim: Sim| {
-        let sim = refine(&mid, sim, 20)?;
-        Some((ncc(&mid, &sim)?, sim))
-    };
-    let best = screened
+    align_best(&[(bev, tile)]).map(|(_, a)| a)
+}
+
+/// Aligns several (BEV, tile) pairs — one place drawn under different scale hypotheses — and
+/// returns the best pair's index and alignment (the highest correlation at the fine level).
+pub fn align_best(pairs: &[(&Raster, &RgbImage)]) -> Option<(usize, Alignment)> {
+    let mut fft = FftPlanner::<f32>::new();
+    let (i, peak, sim) = pairs
         .iter()
-        .take(FINALISTS)
-        .filter_map(|&(_, sim)| refined(sim))
-        .max_by(|a, b| a.0.total_cmp(&b.0))?;
-    // Grids look alike a quarter turn away: the winner's other quarter turns are tried too.
-    let sim = (1..4)
-        .filter_map(|k| {
-            let theta = best.1.theta + k as f64 * PI / 2.0;
-            let (_, sim) = screen(&coarse, &bev_spectra, theta, best.1.scale, &mut fft)?;
-            refined(sim)
+        .enumerate()
+        .filter_map(|(i, &(bev, tile))| {
+            let (peak, sim) = Pair::new(bev, tile, &mut fft)?.align(&mut fft)?;
+            Some((i, peak, sim))
         })
-        .chain([best])
-        .max_by(|a, b| a.0.total_cmp(&b.0))?
-        .1;
-    let sim = refine(&fine, sim, 8)?;
-    let peak = ncc(&fine, &sim)?;
-    let theta = sim.theta.rem_euclid(2.0 * PI);
-    let sim = Sim { theta, ..sim };
-    Some(Alignment {
-        theta,
-        scale: sim.scale,
-        t: sim.t,
-        peak: peak as f32,
-        valid_overlap_px: overlap(bev, mask, tile, &sim),
-    })
+        .max_by(|a, b| a.1.total_cmp(&b.1))?;
+    let (bev, tile) = pairs[i];
+    Some((
+        i,
+        Alignment {
+            theta: sim.theta,
+            scale: sim.scale,
+            t: sim.t,
+            peak: peak as f32,
+            valid_overlap_px: overlap(bev, bev.checked_mask()?, tile, &sim),
+        },
+    ))
+}
+
+/// One (BEV, tile) pair's pyramid: fine (tile side ≈ FINE_SIDE), mid and coarse levels, and
+/// the BEV spectra at the coarse level.
+struct Pair {
+    fine: Level,
+    mid: Level,
+    coarse: Level,
+    spectra: BevSpectra,
+}
+
+impl Pair {
+    fn new(bev: &Raster, tile: &RgbImage, fft: &mut FftPlanner<f32>) -> Option<Pair> {
+        let mask = bev.checked_mask()?;
+        let side = tile.width().max(tile.height()) as f64;
+        if side < 16.0 || bev.rgb.width() < 16 || bev.rgb.height() < 16 {
+            return None;
+        }
+        let f_fine = (side / FINE_SIDE).max(1.0);
+        let bev_fine = downsample(&to_weighted(&bev.rgb, Some(mask)), f_fine as f32);
+        let tile_fine = downsample(&to_weighted(tile, None), f_fine as f32);
+        let fine = Level {
+            bev: EdgeImage::new(&bev_fine),
+            tile: EdgeImage::new(&tile_fine),
+            factor: f_fine,
+        };
+        let mid = fine.halved();
+        let coarse = mid.halved();
+        let spectra = BevSpectra::new(&coarse.bev, coarse.tile.w().max(coarse.tile.h()), fft);
+        Some(Pair {
+            fine,
+            mid,
+            coarse,
+            spectra,
+        })
+    }
+
+    /// Heading and scale hypotheses: the log-polar peaks, and a sweep of headings and scales
+    /// (the spectra alone often miss the heading), each with its three other quarter turns. The
+    /// sweep is scouted at a quarter of the middle level (when the tile is large enough there)
+    /// and its best SCOUTED join the peaks at the coarse level; the best FINALISTS there are
+    /// refined at the middle level, the winner with its other quarter turns, then at the fine
+    /// level. Returns the fine level's NCC and the similarity.
+    fn align(&self, fft: &mut FftPlanner<f32>) -> Option<(f64, Sim)> {
+        let peaks = quarter_turns(&log_polar_peaks(&self.mid.bev, &self.mid.tile, fft), &[]);
+        let sweep: Vec<(f64, f64)> = (0..(90.0 / SWEEP_STEP_DEG) as usize)
+            .flat_map(|a| SWEEP_SCALES.map(|s| ((a as f64 * SWEEP_STEP_DEG).to_radians(), s)))
+            .collect();
+        let mut sweep = quarter_turns(&sweep, &peaks);
+        let scout = self.coarse.halved();
+        if scout.tile.w().min(scout.tile.h()) >= MIN_SCOUT_SIDE {
+            let spectra = BevSpectra::new(&scout.bev, scout.tile.w().max(scout.tile.h()), fft);
+            sweep = screen_all(&scout, &spectra, &sweep, fft)
+                .iter()
+                .take(SCOUTED)
+                .map(|(_, sim)| (sim.theta, sim.scale))
+                .collect();
+        }
+        let (coarse, spectra) = (&self.coarse, &self.spectra);
+        let screened = screen_all(coarse, spectra, &[peaks, sweep].concat(), fft);
+        let refined = |sim: Sim| {
+            let sim = refine(&self.mid, sim, 20)?;
+            Some((ncc(&self.mid, &sim)?, sim))
+        };
+        let best = screened
+            .iter()
+            .take(FINALISTS)
+            .filter_map(|&(_, sim)| refined(sim))
+            .max_by(|a, b| a.0.total_cmp(&b.0))?;
+        // Grids look alike a quarter turn away: the winner's other quarter turns are tried too.
+        let sim = (1..4)
+            .filter_map(|k| {
+                let theta = best.1.theta + k as f64 * PI / 2.0;
+                let (_, sim) = screen(coarse, spectra, theta, best.1.scale, fft)?;
+                refined(sim)
+            })
+            .chain([best])
+            .max_by(|a, b| a.0.total_cmp(&b.0))?
+            .1;
+        let sim = refine(&self.fine, sim, 8)?;
+        let peak = ncc(&self.fine, &sim)?;
+        let theta = sim.theta.rem_euclid(2.0 * PI);
+        Some((peak, Sim { theta, ..sim }))
+    }
 }
 
 /// Each (θ, s) with its four quarter turns, leaving out those within 2° and 3 % of one already
@@ -260,23 +304,30 @@ impl Level {
 }
 
 /// 2-D FFT of a row-major `w × h` complex array in place.
-fn fft2(data: &mut [C64], w: usize, h: usize, inverse: bool, planner: &mut FftPlanner<f64>) {
-    let (rows, cols) = if inverse {
+fn fft2(data: &mut [C64], w: usize, h: usize, inverse: bool, planner: &mut FftPlanner<f32>) {
+    fft2_rows(data, w, h, h, inverse, planner);
+}
+
+/// [`fft2`] of an array whose rows from `rows` on are zero (their row transforms are skipped).
+fn fft2_rows(
+    data: &mut [C64],
+    w: usize,
+    h: usize,
+    rows: usize,
+    inverse: bool,
+    planner: &mut FftPlanner<f32>,
+) {
+    let (row_plan, col_plan) = if inverse {
         (planner.plan_fft_inverse(w), planner.plan_fft_inverse(h))
     } else {
         (planner.plan_fft_forward(w), planner.plan_fft_forward(h))
     };
-    rows.process(data);
-    let mut col = vec![C64::new(0.0, 0.0); h];
-    for x in 0..w {
-        for y in 0..h {
-            col[y] = data[y * w + x];
-        }
-        cols.process(&mut col);
-        for y in 0..h {
-            data[y * w + x] = col[y];
-        }
-    }
+    row_plan.process(&mut data[..rows.min(h) * w]);
+    // Columns as rows of the transpose, all in one batch.
+    let mut t = vec![C64::new(0.0, 0.0); w * h];
+    transpose::transpose(data, &mut t, w, h);
+    col_plan.process(&mut t);
+    transpose::transpose(&t, data, h, w);
 }
 
 /// Smallest size ≥ n of the form 2^a·3^b (fast FFT lengths).
@@ -295,7 +346,7 @@ fn fft_size(n: usize) -> usize {
 }
 
 /// Log-polar map of the log magnitude spectrum of an edge image (mean-removed, windowed).
-fn log_polar(img: &EdgeImage, planner: &mut FftPlanner<f64>) -> Vec<f64> {
+fn log_polar(img: &EdgeImage, planner: &mut FftPlanner<f32>) -> Vec<f64> {
     let (w, h) = (img.w(), img.h());
     let n = fft_size(w.max(h));
     let mut data = vec![C64::new(0.0, 0.0); n * n];
@@ -314,11 +365,11 @@ fn log_polar(img: &EdgeImage, planner: &mut FftPlanner<f64>) -> Vec<f64> {
             let i = y * w + x;
             let wx = (PI * (x as f64 + 0.5) / w as f64).sin();
             let m = (img.valid.data[i] * soft.data[i]) as f64;
-            data[y * n + x].re = (img.edge.data[i] as f64 - mean) * m * wx * wy;
+            data[y * n + x].re = ((img.edge.data[i] as f64 - mean) * m * wx * wy) as f32;
         }
     }
-    fft2(&mut data, n, n, false, planner);
-    let mag: Vec<f64> = data.iter().map(|c| (1.0 + c.norm()).ln()).collect();
+    fft2_rows(&mut data, n, n, h, false, planner);
+    let mag: Vec<f64> = data.iter().map(|c| (1.0 + c.norm() as f64).ln()).collect();
     let at = |kx: f64, ky: f64| {
         let (x0, y0) = (kx.floor(), ky.floor());
         let (ax, ay) = (kx - x0, ky - y0);
@@ -356,7 +407,7 @@ fn log_polar(img: &EdgeImage, planner: &mut FftPlanner<f64>) -> Vec<f64> {
 fn log_polar_peaks(
     bev: &EdgeImage,
     tile: &EdgeImage,
-    fft: &mut FftPlanner<f64>,
+    fft: &mut FftPlanner<f32>,
 ) -> Vec<(f64, f64)> {
     let lb = log_polar(bev, fft);
     let lt = log_polar(tile, fft);
@@ -365,7 +416,7 @@ fn log_polar_peaks(
         let mut d = vec![C64::new(0.0, 0.0); na * nl];
         for a in 0..na {
             for l in 0..LP_RADII {
-                d[a * nl + l].re = m[a * LP_RADII + l];
+                d[a * nl + l].re = m[a * LP_RADII + l] as f32;
             }
         }
         d
@@ -382,7 +433,7 @@ fn log_polar_peaks(
         })
         .collect();
     fft2(&mut cross, nl, na, true, fft);
-    let corr: Vec<f64> = cross.iter().map(|c| c.re).collect();
+    let corr: Vec<f64> = cross.iter().map(|c| c.re as f64).collect();
     let step = (LP_BAND.1 / LP_BAND.0).ln() / (LP_RADII - 1) as f64;
     let max_shift = (SCALE_RANGE.1.ln().max(-SCALE_RANGE.0.ln()) / step).ceil() as i64;
     let value = |a: i64, l: i64| {
@@ -436,7 +487,7 @@ struct BevSpectra {
 }
 
 impl BevSpectra {
-    fn new(bev: &EdgeImage, tile_side: usize, fft: &mut FftPlanner<f64>) -> BevSpectra {
+    fn new(bev: &EdgeImage, tile_side: usize, fft: &mut FftPlanner<f32>) -> BevSpectra {
         let reach =
             (tile_side as f64 * std::f64::consts::SQRT_2 / SCALE_RANGE.0).ceil() as usize + 2;
         let (bw, bh) = (bev.w(), bev.h());
@@ -453,14 +504,14 @@ impl BevSpectra {
                 }
                 let v = bev.edge.at(x, y) as f64;
                 let i = y * nw + x;
-                f[i].re = v;
-                f2[i].re = v * v;
+                f[i].re = v as f32;
+                f2[i].re = (v * v) as f32;
                 mf[i].re = 1.0;
                 count += 1.0;
             }
         }
         for d in [&mut f, &mut f2, &mut mf] {
-            fft2(d, nw, nh, false, fft);
+            fft2_rows(d, nw, nh, bh, false, fft);
         }
         BevSpectra {
             nw,
@@ -478,7 +529,7 @@ fn screen_all(
     level: &Level,
     spectra: &BevSpectra,
     hyps: &[(f64, f64)],
-    fft: &mut FftPlanner<f64>,
+    fft: &mut FftPlanner<f32>,
 ) -> Vec<(f64, Sim)> {
     let mut out: Vec<(f64, Sim)> = hyps
         .iter()
@@ -494,7 +545,7 @@ fn screen(
     spectra: &BevSpectra,
     theta: f64,
     scale: f64,
-    fft: &mut FftPlanner<f64>,
+    fft: &mut FftPlanner<f32>,
 ) -> Option<(f64, Sim)> {
     let tile = &level.tile;
     let (sn, cs) = theta.sin_cos();
@@ -558,8 +609,8 @@ fn screen(
                 continue;
             }
             let i = y * nw + x;
-            g[i].re = v as f64;
-            g2[i].re = (v * v) as f64;
+            g[i].re = v;
+            g2[i].re = v * v;
             mg[i].re = 1.0;
             g_count += 1.0;
         }
@@ -569,11 +620,11 @@ fn screen(
         return None;
     }
     for d in [&mut g, &mut g2, &mut mg] {
-        fft2(d, nw, nh, false, fft);
+        fft2_rows(d, nw, nh, th, false, fft);
     }
     let (f, f2, mf) = (&spectra.f, &spectra.f2, &spectra.mf);
     // Two real correlations per complex inverse: IFFT(A + iB) = a + ib.
-    let corr_pair = |a: (&[C64], &[C64]), b: (&[C64], &[C64]), fft: &mut FftPlanner<f64>| {
+    let corr_pair = |a: (&[C64], &[C64]), b: (&[C64], &[C64]), fft: &mut FftPlanner<f32>| {
         let mut d: Vec<C64> = (0..n)
             .map(|k| a.0[k] * a.1[k].conj() + C64::new(0.0, 1.0) * (b.0[k] * b.1[k].conj()))
             .collect();
@@ -589,13 +640,13 @@ fn screen(
     for ty in 0..nh {
         for tx in 0..nw {
             let k = ty * nw + tx;
-            let cnt = p3[k].im * norm;
+            let cnt = f64::from(p3[k].im) * norm;
             if cnt < min_overlap {
                 continue;
             }
-            let (sfg, sf) = (p1[k].re * norm, p1[k].im * norm);
-            let (sg, sf2) = (p2[k].re * norm, p2[k].im * norm);
-            let sg2 = p3[k].re * norm;
+            let (sfg, sf) = (f64::from(p1[k].re) * norm, f64::from(p1[k].im) * norm);
+            let (sg, sf2) = (f64::from(p2[k].re) * norm, f64::from(p2[k].im) * norm);
+            let sg2 = f64::from(p3[k].re) * norm;
             let vf = sf2 - sf * sf / cnt;
             let vg = sg2 - sg * sg / cnt;
             if vf <= 1e-9 || vg <= 1e-9 {
