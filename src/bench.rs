@@ -211,6 +211,8 @@ pub struct SizeRow {
     pub tiles: usize,
     /// Localization (ground plane to absolute poses), the fastest of the repeats.
     pub localize_s: f64,
+    /// Its retrieval stage (every tile compared with the BEV's descriptors), the fastest.
+    pub retrieval_s: f64,
     pub score: Option<SceneScore>,
 }
 
@@ -240,7 +242,7 @@ pub fn gallery_size(dir: &Path, sizes: &[usize], repeats: usize) -> Result<Galle
     let descriptors_s = t.elapsed().as_secs_f64();
     let mut rows = Vec::new();
     for &n in sizes.iter().filter(|&&n| n <= tiles.len()) {
-        let (mut best, mut score) = (f64::INFINITY, None);
+        let (mut best, mut retrieval, mut score) = (f64::INFINITY, f64::INFINITY, None);
         for _ in 0..repeats.max(1) {
             let t = web_time::Instant::now();
             let loc = localize(
@@ -251,6 +253,14 @@ pub fn gallery_size(dir: &Path, sizes: &[usize], repeats: usize) -> Result<Galle
                 &mut |_, _| true,
             );
             best = best.min(t.elapsed().as_secs_f64());
+            if let Some(ms) = loc.as_ref().ok().and_then(|l| {
+                l.timings_ms
+                    .iter()
+                    .find(|(k, _)| *k == "retrieval")
+                    .map(|x| x.1)
+            }) {
+                retrieval = retrieval.min(ms / 1e3);
+            }
             let r = pipeline::result(
                 &s.scene,
                 &rec,
@@ -263,6 +273,7 @@ pub fn gallery_size(dir: &Path, sizes: &[usize], repeats: usize) -> Result<Galle
         rows.push(SizeRow {
             tiles: n,
             localize_s: best,
+            retrieval_s: retrieval,
             score,
         });
     }

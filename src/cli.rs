@@ -718,7 +718,9 @@ fn run(cli: Cli) -> Result<()> {
                         g.descriptors_s,
                         1e3 * g.descriptors_s / g.gallery_tiles as f64
                     );
-                    println!("tiles  localize  whole (with reconstruction)  R@1  GPE med");
+                    println!(
+                        "tiles  localize  retrieval  whole (with reconstruction)  R@1  GPE med"
+                    );
                     let mut rows = Vec::new();
                     for r in &g.rows {
                         let m = r
@@ -727,25 +729,33 @@ fn run(cli: Cli) -> Result<()> {
                             .map(|s| metrics::aggregate(std::slice::from_ref(s)));
                         let gpe = m.as_ref().and_then(|m| m["gpe_m"]["median"].as_f64());
                         println!(
-                            "{:>5} {:>8.2} s {:>10.2} s {:>21} {:>8}",
+                            "{:>5} {:>8.2} s {:>7.0} ms {:>10.2} s {:>21} {:>8}",
                             r.tiles,
                             r.localize_s,
+                            1e3 * r.retrieval_s,
                             g.reconstruct_s + r.localize_s,
                             m.as_ref().map_or("—".into(), |m| m["r@1"].to_string()),
                             gpe.map_or("—".into(), |x| format!("{x:.2} m"))
                         );
-                        rows.push(serde_json::json!({"tiles": r.tiles, "localize_s": r.localize_s, "score": m}));
+                        rows.push(serde_json::json!({"tiles": r.tiles, "localize_s": r.localize_s, "retrieval_s": r.retrieval_s, "score": m}));
                     }
                     let (a, b) = (g.rows.first(), g.rows.last());
-                    let per_tile_ms = a.zip(b).filter(|(a, b)| b.tiles > a.tiles).map(|(a, b)| {
-                        1e3 * (b.localize_s - a.localize_s) / (b.tiles - a.tiles) as f64
-                    });
-                    if let Some(ms) = per_tile_ms {
-                        println!("each extra tile: {ms:.2} ms at query time");
+                    let slope = |f: &dyn Fn(&crate::bench::SizeRow) -> f64| {
+                        a.zip(b)
+                            .filter(|(a, b)| b.tiles > a.tiles)
+                            .map(|(a, b)| 1e3 * (f(b) - f(a)) / (b.tiles - a.tiles) as f64)
+                    };
+                    let per_tile_ms = slope(&|r| r.localize_s);
+                    let retrieval_per_tile_ms = slope(&|r| r.retrieval_s);
+                    if let (Some(ms), Some(rms)) = (per_tile_ms, retrieval_per_tile_ms) {
+                        println!(
+                            "each extra tile at query time: {ms:.2} ms of localize ({rms:.2} ms of retrieval; the rest is alignment, which varies with the tiles in the top K)"
+                        );
                     }
                     summary = serde_json::json!({
                         "reconstruct_s": g.reconstruct_s, "descriptors_s": g.descriptors_s,
-                        "gallery_tiles": g.gallery_tiles, "per_tile_ms": per_tile_ms, "rows": rows,
+                        "gallery_tiles": g.gallery_tiles, "per_tile_ms": per_tile_ms,
+                        "retrieval_per_tile_ms": retrieval_per_tile_ms, "rows": rows,
                     });
                     p.into_iter()
                         .map(|p| serde_json::json!({"name": p.name, "dir": p.dir, "seconds": p.seconds, "cached": p.cached}))

@@ -181,16 +181,18 @@ pub fn localize(
             matcher::query_descriptors(&raster, centre, tile_m / (cell * m)),
         )
     });
-    let mut best: Vec<(f32, f64)> = vec![(-1.0, 0.0); tiles.len()];
-    for (i, d) in descriptors.iter().enumerate() {
+    // Per tile: the best similarity over every query, and the scale it implies.
+    let mut best: Vec<(f32, f64)> = crate::par::map(descriptors.len(), |i| {
+        let mut b = (-1.0, 0.0);
         for (m, q) in &queries {
-            let (s, idx) = matcher::descriptor::best_match(q, d);
-            if s > best[i].0 {
+            let (s, idx) = matcher::descriptor::best_match(q, &descriptors[i]);
+            if s > b.0 {
                 let factor = matcher::descriptor::SCALES[idx / matcher::descriptor::ROTATIONS];
-                best[i] = (s, m / factor);
+                b = (s, m / factor);
             }
         }
-    }
+        b
+    });
     lap("retrieval", &mut t0);
 
     let mut round = 0;

@@ -74,8 +74,19 @@ impl Vggt {
         bytes: &[u8],
         device: &Device,
     ) -> Result<(Self, Vec<String>), VggtError> {
+        Self::build(config, WeightSource::from_bytes(bytes, device)?)
+    }
+
+    /// The model of `config` with deterministic random weights (benchmarks, memory tests).
+    pub fn random(config: &VggtConfig, seed: u64, device: &Device) -> Result<Self, VggtError> {
+        Self::build(config, WeightSource::random(seed, device)).map(|(m, _)| m)
+    }
+
+    fn build(
+        config: &VggtConfig,
+        mut src: WeightSource<'_>,
+    ) -> Result<(Self, Vec<String>), VggtError> {
         config.validate()?;
-        let mut src = WeightSource::from_bytes(bytes, device)?;
         let model = Self {
             aggregator: Aggregator::load(&mut src, config)?,
             camera_head: CameraHead::load(&mut src, &config.camera_head)?,

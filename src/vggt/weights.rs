@@ -21,6 +21,8 @@ fn is_known_unused(name: &str) -> bool {
 enum Inner<'a> {
     Safe(SafeTensors<'a>),
     Torch(HashMap<String, PtTensor<'a>>),
+    /// Any tensor asked for, uniform in ±0.03 from a hash of (seed, name, index).
+    Random(u64),
 }
 
 /// A checkpoint opened from bytes, handing out f32 tensors by name.
@@ -55,6 +57,16 @@ impl<'a> WeightSource<'a> {
         })
     }
 
+    /// A source of deterministic random weights of any name and shape (for benchmarks and
+    /// memory tests on configs that have no checkpoint).
+    pub fn random(seed: u64, device: &Device) -> Self {
+        Self {
+            inner: Inner::Random(seed),
+            used: HashSet::new(),
+            device: device.clone(),
+        }
+    }
+
     /// Device the tensors are uploaded to.
     pub fn device(&self) -> &Device {
         &self.device
@@ -80,6 +92,7 @@ impl<'a> WeightSource<'a> {
                     };
                     (view.shape().to_vec(), dtype, view.data().into())
                 }
+                Inner::Random(seed) => return Ok(random_values(*seed, name, expected)),
                 Inner::Torch(map) => {
                     let t = map.get(name).ok_or_else(missing)?;
                     let (dtype, width) = match &t.dtype {
@@ -178,6 +191,7 @@ impl<'a> WeightSource<'a> {
         let names: Vec<String> = match &self.inner {
             Inner::Safe(st) => st.names().into_iter().map(String::from).collect(),
             Inner::Torch(map) => map.keys().cloned().collect(),
+            Inner::Random(_) => Vec::new(),
         };
         let mut out: Vec<String> = names
             .into_iter()
@@ -186,4 +200,22 @@ impl<'a> WeightSource<'a> {
         out.sort();
         out
     }
+}
+
+/// Uniform values in ±0.03, a function of (seed, name, index).
+fn random_values(seed: u64, name: &str, shape: &[usize]) -> Vec<f32> {
+    let key = name
+        .bytes()
+        .fold(seed ^ 0x9e37_79b9_7f4a_7c15, |h, b| mix(h ^ u64::from(b)));
+    let n: usize = shape.iter().product();
+    (0..n as u64)
+        .map(|i| (mix(key ^ i) >> 40) as f32 / (1u64 << 24) as f32 * 0.06 - 0.03)
+        .collect()
+}
+
+/// SplitMix64's finaliser.
+fn mix(mut z: u64) -> u64 {
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^ (z >> 31)
 }
