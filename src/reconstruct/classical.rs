@@ -8,14 +8,42 @@ use super::features::{Features, MatchOptions, OrbOptions, match_features, orb};
 use super::incremental::{PairGeometry, Settings, Sparse, register};
 use super::pose::{Intrinsics, Pose};
 use super::solvers::{
-    RansacOptions, essential_ransac, homography_ransac, pose_from_essential, triangulate,
-    triangulation_angle_deg,
+    RansacOptions, essential_ransac, homography_poses, homography_ransac, pose_from_essential,
+    triangulate, triangulation_angle_deg,
 };
 use super::{
     Clip, Engine, FrameReconstruction, Point, Progress, ReconstructError, Reconstruction, tracks,
 };
 use crate::metrics::median;
-use nalgebra::{Vector2, Vector3};
+use nalgebra::{Matrix3, Vector2, Vector3};
+
+/// Shortest baseline, over the plane's distance, of a planar pair's homography pose; below it the
+/// pair is taken as a pure rotation.
+const MIN_PLANAR_BASELINE: f64 = 0.01;
+
+/// The relative pose (|t| = 1) of a pair whose matches a homography explains: of its
+/// decompositions with the most points in front (within 10 %), the one whose plane is the ground
+/// of an aerial view — below the optical axis, so depth shrinks towards the image bottom (normal
+/// y > 0 with y down) — when the twins differ in that by ≥ 0.3; otherwise the smaller Sampson
+/// error. `None` for a baseline too short (a pure rotation).
+fn ground_pose(h: &Matrix3<f64>, x1: &[Vector2<f64>], x2: &[Vector2<f64>]) -> Option<Pose> {
+    let cands = homography_poses(h, x1, x2);
+    let most = cands.iter().map(|c| c.2).max()?;
+    let mut cands: Vec<_> = cands.into_iter().filter(|c| 10 * c.2 >= 9 * most).collect();
+    cands.sort_by(|a, b| a.3.total_cmp(&b.3));
+    let ny = |c: &(Pose, Vector3<f64>, usize, f64)| c.1.normalize().y;
+    let best = cands.iter().max_by(|a, b| ny(a).total_cmp(&ny(b)))?;
+    let pose = if ny(best) - cands.iter().map(ny).fold(f64::INFINITY, f64::min) >= 0.3 {
+        best.0
+    } else {
+        cands[0].0
+    };
+    let b = pose.t.norm();
+    (b > MIN_PLANAR_BASELINE).then(|| Pose {
+        t: pose.t / b,
+        ..pose
+    })
+}
 
 /// Knobs of the classical engine; the defaults are what `uavloc` uses.
 #[derive(Debug, Clone)]
@@ -344,7 +372,8 @@ impl ClassicalEngine {
             .map(|x| *x.0)
             .collect();
         // A homography that explains the matches as well as E does means a plane or a pure
-        // rotation: the relative pose is then unreliable and the pair cannot start the model.
+        // rotation: E's pose is then unreliable. A plane seen with a baseline gives its pose by
+        // decomposing the homography; a pure rotation has no baseline and cannot start the model.
         let hom = homography_ransac(
             &x1,
             &x2,
@@ -354,8 +383,14 @@ impl ClassicalEngine {
                 ..opts
             },
         );
-        let h_count = hom.map_or(0, |h| h.inliers.iter().filter(|&&i| i).count());
-        let relative = pose_from_essential(&ess.model, &i1, &i2).map(|r| r.0);
+        let h_count = hom
+            .as_ref()
+            .map_or(0, |h| h.inliers.iter().filter(|&&i| i).count());
+        let planar = h_count as f64 > 0.9 * count as f64;
+        let relative = match &hom {
+            Some(h) if planar => ground_pose(&h.model, &i1, &i2),
+            _ => pose_from_essential(&ess.model, &i1, &i2).map(|r| r.0),
+        };
         let angle_deg = relative.map_or(0.0, |rel| {
             let c = [Vector3::zeros(), rel.center()];
             let mut angles: Vec<f64> = i1
@@ -366,12 +401,11 @@ impl ClassicalEngine {
                 .collect();
             median(&mut angles)
         });
-        let planar = h_count as f64 > 0.9 * count as f64;
         Some(PairGeometry {
             frames,
             inliers,
-            relative: relative.filter(|_| !planar),
-            angle_deg: if planar { 0.0 } else { angle_deg },
+            relative,
+            angle_deg,
         })
     }
 
@@ -451,5 +485,58 @@ impl ClassicalEngine {
             depth[frames[i]] = Some((m.depth, m.scale));
         }
         (points, depth)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::reconstruct::pose::rotation_angle_deg;
+    use nalgebra::Rotation3;
+
+    /// Matches of ground points between two oblique views (pitch 40° below the horizon, image y
+    /// down): the second camera `step` plane distances ahead, yawed 3°.
+    fn ground_matches(step: f64) -> (Pose, Vec<Vector2<f64>>, Vec<Vector2<f64>>) {
+        let p = 40f64.to_radians();
+        let n = Vector3::new(0.0, p.cos(), p.sin());
+        let ahead = Vector3::new(0.0, -p.sin(), p.cos());
+        let r2 = Rotation3::from_axis_angle(&Vector3::y_axis(), 3f64.to_radians()).into_inner();
+        let cam2 = Pose::from_center(r2, step * ahead + Vector3::new(0.2 * step, 0.0, 0.0));
+        let (mut x1, mut x2) = (Vec::new(), Vec::new());
+        for i in 0..20 {
+            for j in 0..15 {
+                let ray = Vector3::new(-0.5 + i as f64 / 19.0, -0.1 + 0.5 * j as f64 / 14.0, 1.0);
+                let x = ray / n.dot(&ray);
+                let c = cam2.apply(&x);
+                x1.push(Vector2::new(ray.x, ray.y));
+                x2.push(Vector2::new(c.x / c.z, c.y / c.z));
+            }
+        }
+        (cam2, x1, x2)
+    }
+
+    #[test]
+    fn planar_pairs_get_the_ground_pose_and_pure_rotations_none() {
+        let opts = RansacOptions {
+            threshold: 1e-3,
+            ..RansacOptions::default()
+        };
+        let (cam2, x1, x2) = ground_matches(0.08);
+        let h = homography_ransac(&x1, &x2, &opts).expect("homography");
+        let pose = ground_pose(&h.model, &x1, &x2).expect("a pose");
+        let rot = rotation_angle_deg(&pose.r, &cam2.r);
+        let dir = pose.t.angle(&cam2.t.normalize()).to_degrees();
+        println!("planar pair: rotation error {rot:.4}°, translation direction {dir:.4}°");
+        assert!(rot < 0.05 && dir < 0.5, "rotation {rot}°, direction {dir}°");
+        // Its twin decomposition, the one Sampson's error cannot tell apart, is far off.
+        let twins = homography_poses(&h.model, &x1, &x2);
+        assert!(
+            twins
+                .iter()
+                .any(|c| rotation_angle_deg(&c.0.r, &cam2.r) > 1.0)
+        );
+        let (_, r1, r2) = ground_matches(1e-4);
+        let h = homography_ransac(&r1, &r2, &opts).expect("homography");
+        assert!(ground_pose(&h.model, &r1, &r2).is_none());
     }
 }

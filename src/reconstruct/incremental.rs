@@ -168,23 +168,15 @@ fn register_from(
 }
 
 /// Candidate starting pairs, best first: by inliers weighted by parallax (full weight from 8°,
-/// none under 3°), then those between 2° and 3° by angle.
+/// none under 2°).
 fn initial_pairs(pairs: &[PairGeometry]) -> Vec<&PairGeometry> {
     let score = |p: &PairGeometry| p.inliers.len() as f64 * p.angle_deg.min(8.0) / 8.0;
-    let usable: Vec<&PairGeometry> = pairs.iter().filter(|p| p.relative.is_some()).collect();
-    let mut wide: Vec<&PairGeometry> = usable
+    let mut usable: Vec<&PairGeometry> = pairs
         .iter()
-        .copied()
-        .filter(|p| p.angle_deg >= 3.0)
+        .filter(|p| p.relative.is_some() && p.angle_deg >= 2.0)
         .collect();
-    wide.sort_by(|x, y| score(y).total_cmp(&score(x)));
-    let mut narrow: Vec<&PairGeometry> = usable
-        .into_iter()
-        .filter(|p| (2.0..3.0).contains(&p.angle_deg))
-        .collect();
-    narrow.sort_by(|x, y| y.angle_deg.total_cmp(&x.angle_deg));
-    wide.extend(narrow);
-    wide
+    usable.sort_by(|x, y| score(y).total_cmp(&score(x)));
+    usable
 }
 
 impl State<'_> {

@@ -607,16 +607,16 @@ pub fn rotation_from_bearings(x1: &[Vector2<f64>], x2: &[Vector2<f64>]) -> Optio
     nearest_rotation(&m)
 }
 
-/// Picks the homography decomposition with most correspondences in front of both cameras (on the
-/// plane `nᵀX = 1`); ties are broken by the smaller Sampson error of `E = [t]×R`, which separates
-/// the two-fold ambiguity only when some points lie off the plane. Returns `(pose, normal, count)`.
-pub fn pose_from_homography(
+/// The homography's decompositions with correspondences in front of both cameras (on the plane
+/// `nᵀX = 1`): `(pose, normal, count in front, Sampson error of E = [t]×R over all pairs)`.
+/// The Sampson error separates the two-fold ambiguity only when some points lie off the plane.
+pub fn homography_poses(
     h: &Matrix3<f64>,
     x1: &[Vector2<f64>],
     x2: &[Vector2<f64>],
-) -> Option<(Pose, Vector3<f64>, usize)> {
+) -> Vec<(Pose, Vector3<f64>, usize, f64)> {
     if x1.len() != x2.len() || x1.is_empty() {
-        return None;
+        return Vec::new();
     }
     let in_front = |pose: &Pose, n: &Vector3<f64>| {
         x1.iter()
@@ -634,13 +634,25 @@ pub fn pose_from_homography(
             .map(|(p, q)| sampson_error_sq(&e, p, q).min(1.0))
             .sum::<f64>()
     };
-    decompose(h)?
+    decompose(h)
+        .unwrap_or_default()
         .into_iter()
-        .map(|(pose, n)| (pose, n, in_front(&pose, &n)))
+        .map(|(pose, n)| (pose, n, in_front(&pose, &n), sampson(&pose)))
         .filter(|c| c.2 > 0)
-        .map(|c| (sampson(&c.0), c))
-        .max_by(|(sa, a), (sb, b)| a.2.cmp(&b.2).then(sb.total_cmp(sa)))
-        .map(|(_, c)| c)
+        .collect()
+}
+
+/// Picks the homography decomposition with most correspondences in front of both cameras; ties
+/// are broken by the smaller Sampson error ([`homography_poses`]). Returns `(pose, normal, count)`.
+pub fn pose_from_homography(
+    h: &Matrix3<f64>,
+    x1: &[Vector2<f64>],
+    x2: &[Vector2<f64>],
+) -> Option<(Pose, Vector3<f64>, usize)> {
+    homography_poses(h, x1, x2)
+        .into_iter()
+        .max_by(|a, b| a.2.cmp(&b.2).then(b.3.total_cmp(&a.3)))
+        .map(|(pose, n, count, _)| (pose, n, count))
 }
 
 // ---------------------------------------------------------------------------------------------
