@@ -406,6 +406,7 @@ impl ClassicalEngine {
             inliers,
             relative,
             angle_deg,
+            planar,
         })
     }
 

@@ -18,6 +18,9 @@ pub struct PairGeometry {
     pub relative: Option<Pose>,
     /// Median triangulation angle of the inliers (degrees).
     pub angle_deg: f64,
+    /// The matches fit a homography: `relative` comes from its decomposition, which is
+    /// trusted only to start a model that no other pair can start.
+    pub planar: bool,
 }
 
 /// Thresholds of the registration (pixels and counts).
@@ -168,15 +171,30 @@ fn register_from(
 }
 
 /// Candidate starting pairs, best first: by inliers weighted by parallax (full weight from 8°,
-/// none under 2°).
+/// none under 3°), then those between 2° and 3° by angle; the planar pairs (homography poses)
+/// after all of those, in the same order.
 fn initial_pairs(pairs: &[PairGeometry]) -> Vec<&PairGeometry> {
     let score = |p: &PairGeometry| p.inliers.len() as f64 * p.angle_deg.min(8.0) / 8.0;
-    let mut usable: Vec<&PairGeometry> = pairs
-        .iter()
-        .filter(|p| p.relative.is_some() && p.angle_deg >= 2.0)
-        .collect();
-    usable.sort_by(|x, y| score(y).total_cmp(&score(x)));
-    usable
+    let ranked = |planar: bool| {
+        let usable: Vec<&PairGeometry> = pairs
+            .iter()
+            .filter(|p| p.relative.is_some() && p.planar == planar)
+            .collect();
+        let mut wide: Vec<&PairGeometry> = usable
+            .iter()
+            .copied()
+            .filter(|p| p.angle_deg >= 3.0)
+            .collect();
+        wide.sort_by(|x, y| score(y).total_cmp(&score(x)));
+        let mut narrow: Vec<&PairGeometry> = usable
+            .into_iter()
+            .filter(|p| (2.0..3.0).contains(&p.angle_deg))
+            .collect();
+        narrow.sort_by(|x, y| y.angle_deg.total_cmp(&x.angle_deg));
+        wide.extend(narrow);
+        wide
+    };
+    [ranked(false), ranked(true)].concat()
 }
 
 impl State<'_> {
@@ -225,7 +243,7 @@ impl State<'_> {
     fn place_by_pair(&self, f: usize, pairs: &[PairGeometry]) -> Option<Pose> {
         let intr = &self.sparse.intr;
         let mut best: Option<(usize, Pose)> = None;
-        for p in pairs {
+        for p in pairs.iter().filter(|p| !p.planar) {
             let (g, rel, flip) = match p.frames {
                 (a, b) if b == f => (a, p.relative?, false),
                 (a, b) if a == f => (b, p.relative?.inverse(), true),
