@@ -5,9 +5,9 @@
 //!    gradient-magnitude spectra (tile side ≈ 128 px) and a sweep of headings every 6° at three
 //!    scales, each with its other quarter turns (street grids and the spectrum's 180° symmetry
 //!    are ambiguous, and the spectra often miss the heading altogether).
-//! 2. Each hypothesis's translation by masked normalised cross-correlation (FFT, holes and the
-//!    rotated tile footprint excluded): all of them at tile side ≈ 32 px, the best 12 again at
-//!    ≈ 64 px.
+//! 2. Each hypothesis's translation by masked normalised cross-correlation (f32 FFTs, holes and
+//!    the rotated tile footprint excluded): all of them at tile side ≈ 32 px, the best 12 again
+//!    at ≈ 64 px.
 //! 3. Gauss–Newton refinement of the best three (θ, s, t) plus gain/offset on gradient magnitude
 //!    at tile side ≈ 128 px; the best NCC there is refined at ≈ 256 px.
 
@@ -17,7 +17,8 @@ use rustfft::FftPlanner;
 use rustfft::num_complex::Complex;
 use std::f64::consts::PI;
 
-type C64 = Complex<f32>;
+/// The FFTs' complex type: f32 halves their cost and leaves the suite's alignments as they were.
+type Cx = Complex<f32>;
 
 /// The similarity taking BEV pixels into tile pixels, `x_tile = scale·R(theta)·x_bev + t`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -304,13 +305,13 @@ impl Level {
 }
 
 /// 2-D FFT of a row-major `w × h` complex array in place.
-fn fft2(data: &mut [C64], w: usize, h: usize, inverse: bool, planner: &mut FftPlanner<f32>) {
+fn fft2(data: &mut [Cx], w: usize, h: usize, inverse: bool, planner: &mut FftPlanner<f32>) {
     fft2_rows(data, w, h, h, inverse, planner);
 }
 
 /// [`fft2`] of an array whose rows from `rows` on are zero (their row transforms are skipped).
 fn fft2_rows(
-    data: &mut [C64],
+    data: &mut [Cx],
     w: usize,
     h: usize,
     rows: usize,
@@ -324,7 +325,7 @@ fn fft2_rows(
     };
     row_plan.process(&mut data[..rows.min(h) * w]);
     // Columns as rows of the transpose, all in one batch.
-    let mut t = vec![C64::new(0.0, 0.0); w * h];
+    let mut t = vec![Cx::new(0.0, 0.0); w * h];
     transpose::transpose(data, &mut t, w, h);
     col_plan.process(&mut t);
     transpose::transpose(&t, data, h, w);
@@ -349,7 +350,7 @@ fn fft_size(n: usize) -> usize {
 fn log_polar(img: &EdgeImage, planner: &mut FftPlanner<f32>) -> Vec<f64> {
     let (w, h) = (img.w(), img.h());
     let n = fft_size(w.max(h));
-    let mut data = vec![C64::new(0.0, 0.0); n * n];
+    let mut data = vec![Cx::new(0.0, 0.0); n * n];
     let (mut sum, mut cnt) = (0.0, 0.0);
     for i in 0..w * h {
         if img.valid.data[i] > 0.0 {
@@ -413,7 +414,7 @@ fn log_polar_peaks(
     let lt = log_polar(tile, fft);
     let (na, nl) = (LP_ANGLES, 2 * LP_RADII);
     let pack = |m: &[f64]| {
-        let mut d = vec![C64::new(0.0, 0.0); na * nl];
+        let mut d = vec![Cx::new(0.0, 0.0); na * nl];
         for a in 0..na {
             for l in 0..LP_RADII {
                 d[a * nl + l].re = m[a * LP_RADII + l] as f32;
@@ -424,7 +425,7 @@ fn log_polar_peaks(
     let (mut fb, mut ft) = (pack(&lb), pack(&lt));
     fft2(&mut fb, nl, na, false, fft);
     fft2(&mut ft, nl, na, false, fft);
-    let mut cross: Vec<C64> = ft
+    let mut cross: Vec<Cx> = ft
         .iter()
         .zip(&fb)
         .map(|(t, b)| {
@@ -480,9 +481,9 @@ fn parabola(l: f64, c: f64, r: f64) -> f64 {
 struct BevSpectra {
     nw: usize,
     nh: usize,
-    f: Vec<C64>,
-    f2: Vec<C64>,
-    mf: Vec<C64>,
+    f: Vec<Cx>,
+    f2: Vec<Cx>,
+    mf: Vec<Cx>,
     count: f64,
 }
 
@@ -492,7 +493,7 @@ impl BevSpectra {
             (tile_side as f64 * std::f64::consts::SQRT_2 / SCALE_RANGE.0).ceil() as usize + 2;
         let (bw, bh) = (bev.w(), bev.h());
         let (nw, nh) = (fft_size(bw + reach), fft_size(bh + reach));
-        let zero = C64::new(0.0, 0.0);
+        let zero = Cx::new(0.0, 0.0);
         let mut f = vec![zero; nw * nh];
         let mut f2 = vec![zero; nw * nh];
         let mut mf = vec![zero; nw * nh];
@@ -587,7 +588,7 @@ fn screen(
     if tw >= nw || th >= nh {
         return None;
     }
-    let zero = C64::new(0.0, 0.0);
+    let zero = Cx::new(0.0, 0.0);
     // Template: tile edges resampled on the BEV grid, pixel q ↔ x_b = q + (ox, oy).
     let mut g = vec![zero; n];
     let mut g2 = vec![zero; n];
@@ -624,9 +625,9 @@ fn screen(
     }
     let (f, f2, mf) = (&spectra.f, &spectra.f2, &spectra.mf);
     // Two real correlations per complex inverse: IFFT(A + iB) = a + ib.
-    let corr_pair = |a: (&[C64], &[C64]), b: (&[C64], &[C64]), fft: &mut FftPlanner<f32>| {
-        let mut d: Vec<C64> = (0..n)
-            .map(|k| a.0[k] * a.1[k].conj() + C64::new(0.0, 1.0) * (b.0[k] * b.1[k].conj()))
+    let corr_pair = |a: (&[Cx], &[Cx]), b: (&[Cx], &[Cx]), fft: &mut FftPlanner<f32>| {
+        let mut d: Vec<Cx> = (0..n)
+            .map(|k| a.0[k] * a.1[k].conj() + Cx::new(0.0, 1.0) * (b.0[k] * b.1[k].conj()))
             .collect();
         fft2(&mut d, nw, nh, true, fft);
         d
