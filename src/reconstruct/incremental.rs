@@ -67,13 +67,19 @@ pub fn register(
     let starts = initial_pairs(pairs);
     if starts.is_empty() {
         return Err(format!(
-            "none of the {} verified pairs has enough parallax (median triangulation angle ≥ 2°) off a single plane",
+            "none of the {} verified pairs has a relative pose with enough parallax (median triangulation angle ≥ 2°; pure rotations have none)",
             pairs.len()
         ));
     }
     let placed = |sp: &Sparse| sp.poses.iter().flatten().count();
     let mut best: Option<Sparse> = None;
-    for init in starts.into_iter().take(STARTS) {
+    // Up to STARTS of the essential-matrix pairs, then up to STARTS of the planar ones.
+    let (planar, essential): (Vec<_>, Vec<_>) = starts.into_iter().partition(|p| p.planar);
+    let tried = essential
+        .into_iter()
+        .take(STARTS)
+        .chain(planar.into_iter().take(STARTS));
+    for init in tried {
         let sparse = register_from(init, tracks.clone(), feats, uv, pairs, intr, s, names);
         let enough = 2 * placed(&sparse) >= uv.len();
         if best.as_ref().is_none_or(|b| placed(&sparse) > placed(b)) {
@@ -86,7 +92,8 @@ pub fn register(
     best.ok_or_else(|| "no starting pair".into())
 }
 
-/// Starting pairs tried, best first, while a start places fewer than half the frames.
+/// Starting pairs tried of each kind (essential, planar), best first, while a start places fewer
+/// than half the frames.
 const STARTS: usize = 3;
 
 /// Registers every frame it can from the starting pair `init`.
