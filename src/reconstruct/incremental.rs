@@ -64,8 +64,8 @@ pub fn register(
     s: &Settings,
     names: &[String],
 ) -> Result<Sparse, String> {
-    let starts = initial_pairs(pairs);
-    if starts.is_empty() {
+    let (essential, planar) = (initial_pairs(pairs, false), initial_pairs(pairs, true));
+    if essential.is_empty() && planar.is_empty() {
         return Err(format!(
             "none of the {} verified pairs has a relative pose with enough parallax (median triangulation angle ≥ 2°; pure rotations have none)",
             pairs.len()
@@ -74,7 +74,6 @@ pub fn register(
     let placed = |sp: &Sparse| sp.poses.iter().flatten().count();
     let mut best: Option<Sparse> = None;
     // Up to STARTS of the essential-matrix pairs, then up to STARTS of the planar ones.
-    let (planar, essential): (Vec<_>, Vec<_>) = starts.into_iter().partition(|p| p.planar);
     let tried = essential
         .into_iter()
         .take(STARTS)
@@ -177,31 +176,28 @@ fn register_from(
     st.sparse
 }
 
-/// Candidate starting pairs, best first: by inliers weighted by parallax (full weight from 8°,
-/// none under 3°), then those between 2° and 3° by angle; the planar pairs (homography poses)
-/// after all of those, in the same order.
-fn initial_pairs(pairs: &[PairGeometry]) -> Vec<&PairGeometry> {
+/// Candidate starting pairs of one kind (`planar`: homography poses, or essential-matrix ones),
+/// best first: by inliers weighted by parallax (full weight from 8°, none under 3°), then those
+/// between 2° and 3° by angle.
+fn initial_pairs(pairs: &[PairGeometry], planar: bool) -> Vec<&PairGeometry> {
     let score = |p: &PairGeometry| p.inliers.len() as f64 * p.angle_deg.min(8.0) / 8.0;
-    let ranked = |planar: bool| {
-        let usable: Vec<&PairGeometry> = pairs
-            .iter()
-            .filter(|p| p.relative.is_some() && p.planar == planar)
-            .collect();
-        let mut wide: Vec<&PairGeometry> = usable
-            .iter()
-            .copied()
-            .filter(|p| p.angle_deg >= 3.0)
-            .collect();
-        wide.sort_by(|x, y| score(y).total_cmp(&score(x)));
-        let mut narrow: Vec<&PairGeometry> = usable
-            .into_iter()
-            .filter(|p| (2.0..3.0).contains(&p.angle_deg))
-            .collect();
-        narrow.sort_by(|x, y| y.angle_deg.total_cmp(&x.angle_deg));
-        wide.extend(narrow);
-        wide
-    };
-    [ranked(false), ranked(true)].concat()
+    let usable: Vec<&PairGeometry> = pairs
+        .iter()
+        .filter(|p| p.relative.is_some() && p.planar == planar)
+        .collect();
+    let mut wide: Vec<&PairGeometry> = usable
+        .iter()
+        .copied()
+        .filter(|p| p.angle_deg >= 3.0)
+        .collect();
+    wide.sort_by(|x, y| score(y).total_cmp(&score(x)));
+    let mut narrow: Vec<&PairGeometry> = usable
+        .into_iter()
+        .filter(|p| (2.0..3.0).contains(&p.angle_deg))
+        .collect();
+    narrow.sort_by(|x, y| y.angle_deg.total_cmp(&x.angle_deg));
+    wide.extend(narrow);
+    wide
 }
 
 impl State<'_> {
