@@ -167,7 +167,7 @@ pub fn run(
                     error: Some(e.clone()),
                 },
                 Ok((s, tiles, descriptors, rec)) => {
-                    let loc = localize(rec, tiles, descriptors, &v.options, &mut |_, _| true);
+                    let loc = localize(rec, tiles, descriptors, &v.options, None, &mut |_, _| true);
                     let r = pipeline::result(
                         &s.scene,
                         rec,
@@ -250,6 +250,7 @@ pub fn gallery_size(dir: &Path, sizes: &[usize], repeats: usize) -> Result<Galle
                 &tiles[..n],
                 &descriptors[..n],
                 &LocalizeOptions::default(),
+                None,
                 &mut |_, _| true,
             );
             best = best.min(t.elapsed().as_secs_f64());

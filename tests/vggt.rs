@@ -427,3 +427,72 @@ fn vggt_engine_runs_the_pipeline_end_to_end() {
         "{outcome:?}"
     );
 }
+
+/// The VGGT engine's evidence on the fixture weights: a tile that is the BEV's own crop
+/// (one altitude hypothesis, no turn) has the query's DINOv2 GeM descriptor and ranks first;
+/// each candidate gets satellite-wise terms (its predicted camera's view of the points, the
+/// cosine of its tokens to the clip's); the localizer's first round validates with exactly
+/// those terms; and the candidate cameras are the full satellite-wise path's.
+#[test]
+fn vggt_evidence_ranks_the_bev_crop_first_and_validates_with_satwise_terms() {
+    use uavloc::localize::{LocalizeOptions, validate, vggt};
+    use uavloc::reconstruct::VggtEngine;
+    let engine = VggtEngine::new(model_from(&read("weights.safetensors")), device());
+    let o = LocalizeOptions::default();
+    let vggt_fixture::EvidenceCase {
+        rec,
+        gw,
+        tiles,
+        clip,
+        crop,
+    } = vggt_fixture::evidence_case(&o);
+    let ev = pollster::block_on(vggt::evidence(&engine, &clip, &rec, &gw, &tiles, &o))
+        .expect("evidence");
+    assert_eq!(ev.retrieval.len(), 5);
+    let ranking = uavloc::localize::evidence::rank(&ev.retrieval);
+    assert_eq!(ranking[0].0, crop, "{:?}", ev.retrieval);
+    assert!((ranking[0].1 - 1.0).abs() < 1e-4, "{:?}", ev.retrieval);
+    assert!(ranking[1].1 < 0.9999, "{:?}", ev.retrieval);
+    let order: Vec<usize> = ranking.iter().map(|r| r.0).collect();
+    assert_eq!(
+        ev.candidates.iter().map(|c| c.tile).collect::<Vec<_>>(),
+        order
+    );
+    for c in &ev.candidates {
+        assert!((0.0..=rec.points.len() as f64).contains(&c.valid), "{c:?}");
+        assert!(c.distance.is_finite() && c.distance >= 0.0, "{c:?}");
+        assert!((-1.0..=1.0).contains(&c.similarity), "{c:?}");
+    }
+
+    let descriptors: Vec<Vec<f32>> = tiles
+        .iter()
+        .map(|t| uavloc::localize::matcher::tile_descriptor(&t.image))
+        .collect();
+    let l = uavloc::localize::localize(&rec, &tiles, &descriptors, &o, Some(&ev), &mut |_, _| true)
+        .expect("the crop tile aligns");
+    let cands: Vec<usize> = l.candidates.iter().map(|c| c.tile).collect();
+    assert_eq!(cands, order);
+    let col = |f: fn(&uavloc::localize::CandidateEvidence) -> f64| {
+        ev.candidates.iter().map(f).collect::<Vec<_>>()
+    };
+    let geo_want = validate::geometric(&col(|c| c.valid), &col(|c| c.distance));
+    let feat_want = validate::feature(&col(|c| c.similarity));
+    for (k, c) in l.candidates.iter().enumerate() {
+        assert!((c.geometric - geo_want[k]).abs() < 1e-12, "{k}: {c:?}");
+        assert!((c.feature - feat_want[k]).abs() < 1e-12, "{k}: {c:?}");
+    }
+
+    // The cameras-only path is the full satellite-wise path without its DPT heads.
+    let (uav, _) = engine.clip_input(&clip).unwrap();
+    let sat = engine.tensor(
+        &[tiles[3].image.clone(), tiles[0].image.clone()]
+            .map(|t| image::imageops::resize(&t, 56, 56, image::imageops::FilterType::Triangle)),
+    );
+    let full = engine
+        .model
+        .forward_satwise(uav.clone(), sat.clone())
+        .unwrap();
+    let cams = engine.model.satwise_cameras(uav, sat).unwrap();
+    assert_eq!(values(full.sat_extrinsic), values(cams.sat_extrinsic));
+    assert_eq!(values(full.sat_intrinsic), values(cams.sat_intrinsic));
+}

@@ -1,6 +1,6 @@
 //! Browser tests of VGGT on WebGPU (wasm-pack test --headless --chrome --release): the
 //! vggt-tiny fixture's model reproduces every output of the official PyTorch code within 1e-3
-//! absolute (issue 6), and the app's `runScene` runs the VGGT engine and names bad weights
+//! absolute (issue 6), the VGGT evidence runs there, and the app's `runScene` runs the VGGT engine and names bad weights
 //! (issue 7). The fixture is embedded at compile time from the folder build.rs found.
 #![cfg(target_arch = "wasm32")]
 
@@ -208,6 +208,42 @@ async fn run_scene_runs_the_vggt_engine() {
         assert_eq!(frames.len(), 4);
         assert!(frames.iter().all(|f| f["error"] == error), "{frames:?}");
         assert_eq!(field(&page, "warnings"), serde_json::json!([]));
+    }
+}
+
+/// The VGGT engine's evidence on WebGPU (DINOv2 GeM retrieval, satellite-wise validation, every
+/// read back asynchronously): the tile that is the BEV's own crop ranks first and every
+/// candidate gets its terms (tests/vggt.rs checks the localizer uses them).
+#[wasm_bindgen_test]
+async fn vggt_evidence_runs_on_webgpu() {
+    use uavloc::localize::{LocalizeOptions, evidence::rank};
+    let device = webgpu().await;
+    let engine = uavloc::reconstruct::VggtEngine::new(model(&device), device);
+    let o = LocalizeOptions::default();
+    let case = vggt_fixture::evidence_case(&o);
+    let t = web_time::Instant::now();
+    let ev =
+        uavloc::localize::vggt::evidence(&engine, &case.clip, &case.rec, &case.gw, &case.tiles, &o)
+            .await
+            .expect("evidence");
+    log(&format!(
+        "VGGT evidence on WebGPU: {:.1} s, retrieval {:?}",
+        t.elapsed().as_secs_f64(),
+        ev.retrieval
+    ));
+    let ranking = rank(&ev.retrieval);
+    assert_eq!(ranking[0].0, case.crop, "{:?}", ev.retrieval);
+    assert!((ranking[0].1 - 1.0).abs() < 1e-3, "{:?}", ev.retrieval);
+    assert_eq!(ev.candidates.len(), case.tiles.len());
+    for c in &ev.candidates {
+        assert!(
+            (0.0..=case.rec.points.len() as f64).contains(&c.valid),
+            "{c:?}"
+        );
+        assert!(
+            c.distance.is_finite() && (-1.0..=1.0).contains(&c.similarity),
+            "{c:?}"
+        );
     }
 }
 

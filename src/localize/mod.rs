@@ -4,15 +4,18 @@
 
 pub mod absolute;
 pub mod bev;
+pub mod evidence;
 pub mod ground;
 pub mod matcher;
 pub mod overlay;
 pub mod validate;
+pub mod vggt;
 
 use crate::metrics::median;
 use crate::reconstruct::Reconstruction;
 use absolute::{AbsolutePose, Similarity2, TileGeo, locate};
 use bev::{Bev, BevFrame, rasterise};
+pub use evidence::{CandidateEvidence, Evidence};
 use image::RgbImage;
 use matcher::{Alignment, Raster};
 use nalgebra::Vector3;
@@ -102,31 +105,35 @@ fn now() -> web_time::Instant {
     web_time::Instant::now()
 }
 
-/// Localizes a reconstruction against a gallery whose tile descriptors are `descriptors`.
-pub fn localize(
-    rec: &Reconstruction,
-    tiles: &[GalleryTile],
-    descriptors: &[Vec<f32>],
-    o: &LocalizeOptions,
-    progress: &mut dyn FnMut(&str, f64) -> bool,
-) -> Result<Localization, String> {
+/// The stages every engine's evidence builds on: the ground plane, the cameras' median height
+/// above it (local units) and the first BEV, whose axes follow the first camera's view direction
+/// and whose cell follows the point density.
+pub struct Groundwork {
+    pub plane: ground::Plane,
+    pub height: f64,
+    pub centroid: Vector3<f64>,
+    pub forward: Vector3<f64>,
+    /// Local units per BEV cell.
+    pub cell: f64,
+    pub bev: Bev,
+    pub warnings: Vec<String>,
+    pub timings_ms: Vec<(&'static str, f64)>,
+}
+
+impl Groundwork {
+    /// A tile's side in BEV pixels when the UAV flies `altitude_m` above the ground.
+    pub fn tile_side_px(&self, tile: &TileGeo, altitude_m: f64) -> f64 {
+        let tile_m = tile.meters_per_pixel * f64::from(tile.width);
+        tile_m / (self.cell * altitude_m / self.height)
+    }
+}
+
+/// Fits the ground plane and draws the first BEV; errors when the reconstruction has no frame,
+/// no plausible ground or an almost empty BEV.
+pub fn groundwork(rec: &Reconstruction, o: &LocalizeOptions) -> Result<Groundwork, String> {
     let mut timings = Vec::new();
     let mut warnings = Vec::new();
     let mut t0 = now();
-    let mut lap = |name, t0: &mut web_time::Instant| {
-        timings.push((name, t0.elapsed().as_secs_f64() * 1e3));
-        *t0 = now();
-    };
-    if tiles.is_empty() || descriptors.len() != tiles.len() {
-        return Err(format!(
-            "gallery: {} tiles and {} descriptors",
-            tiles.len(),
-            descriptors.len()
-        ));
-    }
-    if tiles.len() == 1 {
-        warnings.push("gallery: a single tile, so retrieval cannot rank anything".into());
-    }
     let reg = rec.registered();
     let cams: Vec<Vector3<f64>> = reg
         .iter()
@@ -136,38 +143,89 @@ pub fn localize(
         return Err("no frame was reconstructed".into());
     }
     let pts: Vec<Vector3<f64>> = rec.points.iter().map(|p| p.xyz).collect();
-    cancel(progress("ground plane", 0.0))?;
-    let fit = ground::fit(&pts, &cams, o.seed)?;
-    let mut heights: Vec<f64> = cams.iter().map(|c| fit.plane.height(c)).collect();
-    let h = median(&mut heights);
-    lap("ground", &mut t0);
+    let plane = ground::fit(&pts, &cams, o.seed)?.plane;
+    let mut heights: Vec<f64> = cams.iter().map(|c| plane.height(c)).collect();
+    let height = median(&mut heights);
+    timings.push(("ground", t0.elapsed().as_secs_f64() * 1e3));
+    t0 = now();
 
-    // First BEV: axes from the first camera's view direction, cell from the point density.
     let forward = rec.frames[reg[0]]
         .camera_to_world
         .map(|p| p.r.column(2).into_owned())
         .unwrap_or(Vector3::y());
     let centroid = pts.iter().sum::<Vector3<f64>>() / pts.len() as f64;
-    let probe = BevFrame::new(&fit.plane, &centroid, &forward, 1.0, 1, 1)
+    let probe = BevFrame::new(&plane, &centroid, &forward, 1.0, 1, 1)
         .ok_or("the cameras look straight down the ground normal: no BEV axes")?;
     let (half, cell) = footprint(&probe, &pts, o.max_bev_px);
     let side = ((2.0 * half / cell).ceil() as u32).clamp(16, o.max_bev_px);
-    let frame = BevFrame::new(&fit.plane, &centroid, &forward, cell, side, side)
+    let frame = BevFrame::new(&plane, &centroid, &forward, cell, side, side)
         .ok_or("degenerate BEV frame")?;
-    let first = rasterise(&rec.points, &frame);
-    if first.valid_share() < 0.05 {
+    let bev = rasterise(&rec.points, &frame);
+    if bev.valid_share() < 0.05 {
         return Err(format!(
             "the BEV is almost empty ({:.1} % of {side}×{side} cells seen)",
-            100.0 * first.valid_share()
+            100.0 * bev.valid_share()
         ));
     }
-    if first.valid_share() < 0.2 {
+    if bev.valid_share() < 0.2 {
         warnings.push(format!(
             "the BEV is sparse: {:.0} % of its cells seen",
-            100.0 * first.valid_share()
+            100.0 * bev.valid_share()
         ));
     }
-    lap("bev", &mut t0);
+    timings.push(("bev", t0.elapsed().as_secs_f64() * 1e3));
+    Ok(Groundwork {
+        plane,
+        height,
+        centroid,
+        forward,
+        cell,
+        bev,
+        warnings,
+        timings_ms: timings,
+    })
+}
+
+/// Localizes a reconstruction against a gallery whose tile descriptors are `descriptors`.
+/// An engine's own `evidence` (retrieval similarities, validation terms of its top-K) takes
+/// the place of the BEV's in the first round.
+pub fn localize(
+    rec: &Reconstruction,
+    tiles: &[GalleryTile],
+    descriptors: &[Vec<f32>],
+    o: &LocalizeOptions,
+    evidence: Option<&Evidence>,
+    progress: &mut dyn FnMut(&str, f64) -> bool,
+) -> Result<Localization, String> {
+    if tiles.is_empty() || descriptors.len() != tiles.len() {
+        return Err(format!(
+            "gallery: {} tiles and {} descriptors",
+            tiles.len(),
+            descriptors.len()
+        ));
+    }
+    cancel(progress("ground plane", 0.0))?;
+    let Groundwork {
+        plane,
+        height: h,
+        centroid,
+        forward,
+        cell,
+        bev: first,
+        mut warnings,
+        timings_ms: mut timings,
+    } = groundwork(rec, o)?;
+    if tiles.len() == 1 {
+        warnings.push("gallery: a single tile, so retrieval cannot rank anything".into());
+    }
+    let mut t0 = now();
+    let mut lap = |name, t0: &mut web_time::Instant| {
+        timings.push((name, t0.elapsed().as_secs_f64() * 1e3));
+        *t0 = now();
+    };
+    let reg = rec.registered();
+    let frame = first.frame;
+    let side = frame.width;
 
     // Retrieval under each altitude hypothesis (metres per local unit = altitude / height).
     cancel(progress("retrieval", 0.25))?;
@@ -193,13 +251,25 @@ pub fn localize(
         }
         b
     });
+    if let Some(ev) = evidence {
+        if ev.retrieval.len() != tiles.len() {
+            return Err(format!(
+                "engine evidence: {} retrieval similarities for {} tiles",
+                ev.retrieval.len(),
+                tiles.len()
+            ));
+        }
+        // The engine's similarity ranks; the BEV's retrieval still suggests the scale.
+        for (b, &s) in best.iter_mut().zip(&ev.retrieval) {
+            b.0 = s;
+        }
+    }
     lap("retrieval", &mut t0);
 
     let mut round = 0;
     let mut north_up: Option<(Bev, f64)> = None;
     loop {
-        let mut ranking: Vec<(usize, f32)> = best.iter().map(|b| b.0).enumerate().collect();
-        ranking.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
+        let ranking = evidence::rank(&best.iter().map(|b| b.0).collect::<Vec<_>>());
         let top: Vec<usize> = ranking.iter().take(o.top_k).map(|r| r.0).collect();
         cancel(progress(
             "alignment",
@@ -216,7 +286,7 @@ pub fn localize(
             };
             align_candidate(
                 &rec.points,
-                &fit.plane,
+                &plane,
                 &centroid,
                 &towards,
                 i,
@@ -245,8 +315,24 @@ pub fn localize(
             .iter()
             .map(|c| c.0.alignment.map_or(-1.0, |a| f64::from(a.peak)))
             .collect();
-        let geo = validate::geometric(&valid, &dist);
-        let feat = validate::feature(&peaks);
+        // In the first round an engine's own terms validate, where it gave them for every
+        // candidate.
+        let terms = evidence
+            .filter(|_| round == 0)
+            .and_then(|ev| ev.terms(&top));
+        let (geo, feat) = match &terms {
+            Some(t) => (
+                validate::geometric(
+                    &t.iter().map(|c| c.valid).collect::<Vec<_>>(),
+                    &t.iter().map(|c| c.distance).collect::<Vec<_>>(),
+                ),
+                validate::feature(&t.iter().map(|c| c.similarity).collect::<Vec<_>>()),
+            ),
+            None => (
+                validate::geometric(&valid, &dist),
+                validate::feature(&peaks),
+            ),
+        };
         for (k, (c, _)) in cands.iter_mut().enumerate() {
             c.geometric = geo[k];
             c.feature = feat[k];
@@ -282,7 +368,7 @@ pub fn localize(
             let north = rotate_to_north(f, &a);
             let nside = (2 * g.width.max(g.height) / k).clamp(32, o.max_bev_px);
             let ncell = f64::from(k) * g.meters_per_pixel / m;
-            let nf = BevFrame::new(&fit.plane, &centroid, &north, ncell, nside, nside)
+            let nf = BevFrame::new(&plane, &centroid, &north, ncell, nside, nside)
                 .ok_or("degenerate refined BEV")?;
             let nb = rasterise(&rec.points, &nf);
             let r = raster_of(&nb);
@@ -303,7 +389,7 @@ pub fn localize(
             .iter()
             .map(|fr| fr.camera_to_world.map(|p| locate(&p, f, &a, &g)))
             .collect();
-        let look_point = look_point(rec, &fit.plane).map(|p| {
+        let look_point = look_point(rec, &plane).map(|p| {
             let ([x, y], _) = f.to_px(&p);
             let (e, n) = g.east_north(a.apply([x, y]));
             crate::geo::from_east_north(g.center, e, n)
@@ -344,7 +430,7 @@ pub fn localize(
                 let pts = half.map_or(&rec.points[..], |h| &halves[h][..]);
                 let (c2, f2) = align_candidate(
                     pts,
-                    &fit.plane,
+                    &plane,
                     &centroid,
                     &towards,
                     i,

@@ -40,30 +40,12 @@ impl VggtEngine {
                 * p;
         (width, height)
     }
-}
 
-fn engine_err(e: impl std::fmt::Display) -> ReconstructError {
-    ReconstructError::Engine(format!("VGGT: {e}"))
-}
-
-async fn values<const D: usize>(t: Tensor<D>) -> Result<Vec<f32>, ReconstructError> {
-    t.into_data_async()
-        .await
-        .map_err(|e| engine_err(format!("{e:?}")))?
-        .try_into_vec::<f32>()
-        .map_err(|e| engine_err(format!("{e:?}")))
-}
-
-impl Engine for VggtEngine {
-    fn name(&self) -> &'static str {
-        "vggt"
-    }
-
-    async fn reconstruct(
+    /// The clip at the model's input size, as `[S, 3, H, W]` and as images.
+    pub fn clip_input(
         &self,
         clip: &Clip,
-        progress: &mut Progress<'_>,
-    ) -> Result<Reconstruction, ReconstructError> {
+    ) -> Result<(Tensor<4>, Vec<image::RgbImage>), ReconstructError> {
         let s = clip.frames.len();
         if s < 2 {
             return Err(ReconstructError::TooFewFrames(s));
@@ -83,14 +65,60 @@ impl Engine for VggtEngine {
             .iter()
             .map(|f| resize(f, w, h, FilterType::Triangle))
             .collect();
+        Ok((self.tensor(&small), small))
+    }
+
+    /// Images of one size as `[N, 3, H, W]` in [0, 1] on the engine's device.
+    pub fn tensor(&self, images: &[image::RgbImage]) -> Tensor<4> {
+        let (w, h) = images.first().map_or((0, 0), |i| i.dimensions());
         let (wu, hu) = (w as usize, h as usize);
-        let mut data = Vec::with_capacity(s * 3 * wu * hu);
-        for img in &small {
+        let mut data = Vec::with_capacity(images.len() * 3 * wu * hu);
+        for img in images {
             for c in 0..3 {
                 data.extend(img.pixels().map(|p| f32::from(p.0[c]) / 255.0));
             }
         }
-        let images = Tensor::<4>::from_data(TensorData::new(data, [s, 3, hu, wu]), &self.device);
+        Tensor::<4>::from_data(
+            TensorData::new(data, [images.len(), 3, hu, wu]),
+            &self.device,
+        )
+    }
+
+    /// The side of square inputs (satellite tiles, BEV crops): the config's image size, a
+    /// multiple of the patch size.
+    pub fn square_side(&self) -> u32 {
+        self.input_size(1, 1).0
+    }
+}
+
+pub(crate) fn engine_err(e: impl std::fmt::Display) -> ReconstructError {
+    ReconstructError::Engine(format!("VGGT: {e}"))
+}
+
+/// A tensor's values read back (asynchronously, as WebGPU needs).
+pub(crate) async fn values<const D: usize>(t: Tensor<D>) -> Result<Vec<f32>, ReconstructError> {
+    t.into_data_async()
+        .await
+        .map_err(|e| engine_err(format!("{e:?}")))?
+        .try_into_vec::<f32>()
+        .map_err(|e| engine_err(format!("{e:?}")))
+}
+
+impl Engine for VggtEngine {
+    fn name(&self) -> &'static str {
+        "vggt"
+    }
+
+    async fn reconstruct(
+        &self,
+        clip: &Clip,
+        progress: &mut Progress<'_>,
+    ) -> Result<Reconstruction, ReconstructError> {
+        let (images, small) = self.clip_input(clip)?;
+        let s = small.len();
+        let (w, h) = small[0].dimensions();
+        let (wu, hu) = (w as usize, h as usize);
+        let (w0, h0) = clip.frames[0].dimensions();
         if !progress("VGGT forward", 0.1) {
             return Err(ReconstructError::Cancelled);
         }

@@ -92,6 +92,12 @@ impl Aggregator {
             .repeat_dim(0, n)
     }
 
+    /// DINOv2 `x_norm_patchtokens` `[N, P, E]` of images `[N, 3, H, W]` in [0, 1].
+    pub fn patch_tokens(&self, images: Tensor<4>, budget: usize) -> Tensor<3> {
+        self.dino
+            .forward((images - self.mean.clone()) / self.std.clone(), budget)
+    }
+
     /// Embed images `[N, 3, H, W]` and prepend camera/register tokens.
     fn embed(
         &self,
@@ -100,8 +106,7 @@ impl Aggregator {
         budget: usize,
     ) -> (Tensor<3>, Tensor<3>) {
         let n = images.dims()[0];
-        let x = (images - self.mean.clone()) / self.std.clone();
-        let patch = self.dino.forward(x, budget);
+        let patch = self.patch_tokens(images, budget);
         let special = |t: &Tensor<4>| {
             if first_is_query {
                 let mut v = vec![Self::slot(t, 0, 1)];

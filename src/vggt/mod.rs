@@ -26,7 +26,7 @@ use crate::vggt::camera_head::{CameraHead, decode_pose};
 pub use crate::vggt::config::VggtConfig;
 use crate::vggt::dpt::DptHead;
 pub use crate::vggt::error::VggtError;
-pub use crate::vggt::satwise::SatwiseOutput;
+pub use crate::vggt::satwise::{SatwiseCameras, SatwiseOutput};
 use crate::vggt::weights::WeightSource;
 
 /// Default byte budget of one attention score block.
@@ -180,6 +180,13 @@ impl Vggt {
             extrinsic,
             intrinsic,
         })
+    }
+
+    /// DINOv2 `x_norm_patchtokens` `[N, P, E]` of `images` `[N, 3, H, W]` in [0, 1], each image
+    /// on its own (the retrieval features of the VGGT engine).
+    pub fn patch_tokens(&self, images: Tensor<4>) -> Result<Tensor<3>, VggtError> {
+        self.check_images("images", &images)?;
+        Ok(self.aggregator.patch_tokens(images, self.budget))
     }
 
     /// Block `idx` from the kept aggregator outputs.

@@ -5,6 +5,7 @@
 
 use burn::tensor::Tensor;
 
+use crate::vggt::aggregator::{AggOutput, SatAggOutput};
 use crate::vggt::camera_head::decode_pose;
 use crate::vggt::{Vggt, VggtError};
 
@@ -33,26 +34,49 @@ pub struct SatwiseOutput {
     pub sat_world_points_conf: Tensor<3>,
 }
 
+/// The candidates' cameras and last-block tokens: what validating candidates needs, without
+/// the DPT heads ([`Vggt::satwise_cameras`]).
+pub struct SatwiseCameras {
+    /// `[K, 3, 4]` OpenCV camera-from-world in the UAV frame-0 world, `[K, 3, 3]`.
+    pub sat_extrinsic: Tensor<3>,
+    pub sat_intrinsic: Tensor<3>,
+    /// The last block's concat(frame, global) `[1, S, T, 2E]` and `[K, 1, T', 2E]`.
+    pub uav_tokens: Tensor<4>,
+    pub sat_tokens: Tensor<4>,
+}
+
+/// The aggregation and camera head of the satellite-wise path.
+struct Core {
+    uav: AggOutput,
+    sat: SatAggOutput,
+    /// `[K, S + 1, 9]`: the camera head's last iteration on each `[UAV frames..., candidate]`.
+    pose: Tensor<3>,
+    s: usize,
+    k: usize,
+    hs: usize,
+    ws: usize,
+}
+
 impl Vggt {
-    /// `uav_images` `[S, 3, H, W]`, `sat_images` `[K, 3, H', W']`, values in [0, 1].
-    pub fn forward_satwise(
+    /// Aggregates UAV frames and candidates keeping the blocks `keep` (which hold the last one)
+    /// and runs the camera head on each candidate's sequence.
+    fn satwise_core(
         &self,
         uav_images: Tensor<4>,
         sat_images: Tensor<4>,
-    ) -> Result<SatwiseOutput, VggtError> {
+        keep: &[usize],
+    ) -> Result<Core, VggtError> {
         let (s, _, _) = self.check_images("uav_images", &uav_images)?;
         let (k, hs, ws) = self.check_images("sat_images", &sat_images)?;
-        let cfg = self.config();
-        let keep = cfg.used_layers();
         let (uav, sat) = self
             .aggregator
-            .forward(uav_images, Some(sat_images), &keep, self.budget);
+            .forward(uav_images, Some(sat_images), keep, self.budget);
         let Some(sat) = sat else {
             return Err(VggtError::Config(
                 "satellite path produced no output".into(),
             ));
         };
-        let last = cfg.depth - 1;
+        let last = self.config().depth - 1;
         let u = self.layer(&uav.aggregated, &uav.layers, last);
         let c = self.layer(&sat.aggregated, &sat.layers, last);
         let e2 = u.dims()[3];
@@ -63,6 +87,50 @@ impl Vggt {
             .camera_head
             .forward(Tensor::cat(vec![u_cam, c_cam], 1), self.budget);
         let pose = iters[iters.len() - 1].clone();
+        Ok(Core {
+            uav,
+            sat,
+            pose,
+            s,
+            k,
+            hs,
+            ws,
+        })
+    }
+
+    /// The candidates' cameras and last-block tokens only (no DPT heads, one block kept).
+    pub fn satwise_cameras(
+        &self,
+        uav_images: Tensor<4>,
+        sat_images: Tensor<4>,
+    ) -> Result<SatwiseCameras, VggtError> {
+        let last = self.config().depth - 1;
+        let c = self.satwise_core(uav_images, sat_images, &[last])?;
+        let sat_pose_enc = c.pose.narrow(1, c.s, 1).reshape([c.k, 9]);
+        let (sat_extrinsic, sat_intrinsic) = decode_pose(sat_pose_enc, c.hs, c.ws);
+        Ok(SatwiseCameras {
+            sat_extrinsic,
+            sat_intrinsic,
+            uav_tokens: self.layer(&c.uav.aggregated, &c.uav.layers, last),
+            sat_tokens: self.layer(&c.sat.aggregated, &c.sat.layers, last),
+        })
+    }
+
+    /// `uav_images` `[S, 3, H, W]`, `sat_images` `[K, 3, H', W']`, values in [0, 1].
+    pub fn forward_satwise(
+        &self,
+        uav_images: Tensor<4>,
+        sat_images: Tensor<4>,
+    ) -> Result<SatwiseOutput, VggtError> {
+        let Core {
+            uav,
+            sat,
+            pose,
+            s,
+            k,
+            hs,
+            ws,
+        } = self.satwise_core(uav_images, sat_images, &self.config().used_layers())?;
         let sat_pose_enc = pose.clone().narrow(1, s, 1).reshape([k, 9]);
         let uav_pose_enc_with_sat = pose.narrow(1, 0, s);
         let (sat_extrinsic, sat_intrinsic) = decode_pose(sat_pose_enc.clone(), hs, ws);

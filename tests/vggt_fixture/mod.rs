@@ -1,7 +1,7 @@
 //! What the native (tests/vggt.rs) and browser (tests/web_vggt.rs) VGGT tests share: the
 //! vggt-tiny fixture's reference tensors and the port's outputs that must match them (reading
-//! them back is left to each: synchronous natively, asynchronous on WebGPU), and the synthetic
-//! scene both run the VGGT engine on.
+//! them back is left to each: synchronous natively, asynchronous on WebGPU), the synthetic
+//! scene both run the VGGT engine on, and the case of the VGGT evidence.
 #![allow(dead_code)] // each test binary uses its own part
 
 use burn::tensor::{Device, Tensor, TensorData};
@@ -142,3 +142,109 @@ pub const SCENE_POINTS: usize = 4 * 56 * 42 / 2;
 
 /// How localizing that scene ends with the fixture's random weights.
 pub const SCENE_OUTCOME: &str = "no plausible ground plane";
+
+/// A flat, randomly coloured ground seen by four oblique cameras: a reconstruction with a
+/// ground plane, for the VGGT evidence (which does not need the VGGT engine's own points).
+fn flat_ground() -> uavloc::reconstruct::Reconstruction {
+    use nalgebra::{Matrix3, Vector3};
+    use rand::{Rng, SeedableRng};
+    use uavloc::reconstruct::{FrameReconstruction, Intrinsics, Point, Pose, Reconstruction};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+    let points = (0..120u32 * 120)
+        .map(|k| Point {
+            xyz: Vector3::new(f64::from(k % 120) - 60.0, f64::from(k / 120) - 60.0, 0.0),
+            rgb: [rng.random(), rng.random(), rng.random()],
+            confidence: 1.0,
+            frame: (k % 4) as usize,
+        })
+        .collect();
+    // Camera axes (x right, y down, z forward) tilted 45° from nadir, 30 units up.
+    let c = std::f64::consts::FRAC_1_SQRT_2;
+    let r = Matrix3::new(1.0, 0.0, 0.0, 0.0, -c, c, 0.0, -c, -c);
+    let frames = (0..4)
+        .map(|i| FrameReconstruction {
+            camera_to_world: Some(Pose {
+                r,
+                t: Vector3::new(5.0 * f64::from(i) - 8.0, -30.0, 30.0),
+            }),
+            intrinsics: Intrinsics {
+                f: 50.0,
+                cx: 28.0,
+                cy: 28.0,
+            },
+            width: 56,
+            height: 56,
+            error: None,
+            depth: Vec::new(),
+            depth_scale: 1,
+        })
+        .collect();
+    Reconstruction {
+        engine: "test",
+        frames,
+        points,
+        sparse: Vec::new(),
+        warnings: Vec::new(),
+        timings_ms: Vec::new(),
+    }
+}
+
+/// The VGGT evidence's case: a flat ground, its first BEV, five tiles of which `crop` is the
+/// BEV's own centre crop at the third altitude hypothesis (the others noise), and four noise
+/// frames as the clip.
+pub struct EvidenceCase {
+    pub rec: uavloc::reconstruct::Reconstruction,
+    pub gw: uavloc::localize::Groundwork,
+    pub tiles: Vec<uavloc::localize::GalleryTile>,
+    pub clip: uavloc::reconstruct::Clip,
+    pub crop: usize,
+}
+
+pub fn evidence_case(o: &uavloc::localize::LocalizeOptions) -> EvidenceCase {
+    use uavloc::localize::{GalleryTile, absolute::TileGeo};
+    let rec = flat_ground();
+    let gw = uavloc::localize::groundwork(&rec, o).expect("a flat ground");
+    let alt = o.altitudes_m[2];
+    let side = 128;
+    // Metres per pixel making a tile of `side` pixels exactly `side` BEV pixels at `alt`.
+    let mpp = gw.cell * alt / gw.height;
+    let noise = |seed: u32| {
+        image::RgbImage::from_fn(side, side, |x, y| {
+            let v = (x * 31 + y * 17 + seed * 101).wrapping_mul(2_654_435_761) >> 24;
+            image::Rgb([v as u8, (v * 3) as u8, (255 - v) as u8])
+        })
+    };
+    let crop: u32 = 3;
+    let tiles = (0..5)
+        .map(|k| GalleryTile {
+            id: format!("t{k}"),
+            image: if k == crop {
+                uavloc::localize::vggt::crop_centre(&gw.bev.rgb, f64::from(side))
+            } else {
+                noise(k)
+            },
+            geo: TileGeo {
+                center: uavloc::geo::LatLon {
+                    lat: 60.0,
+                    lon: 5.0 + 0.01 * f64::from(k),
+                },
+                meters_per_pixel: mpp,
+                width: side,
+                height: side,
+            },
+        })
+        .collect::<Vec<_>>();
+    assert!((gw.tile_side_px(&tiles[0].geo, alt) - f64::from(side)).abs() < 1e-6);
+    let clip = uavloc::reconstruct::Clip {
+        frames: (0..4).map(|k| noise(10 + k)).collect(),
+        names: (0..4).map(|k| format!("f{k}.png")).collect(),
+        hfov_deg: None,
+    };
+    EvidenceCase {
+        rec,
+        gw,
+        tiles,
+        clip,
+        crop: crop as usize,
+    }
+}
