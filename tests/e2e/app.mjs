@@ -4,7 +4,7 @@
 // images and an image over the size limit, and checks that it says so and stays usable;
 // then runs the demo with the VGGT engine on the vggt-tiny fixture's weights (served under
 // /scene/vggt-tiny/), loads them again from browser storage, forgets them, and asks for a URL
-// that answers 404.
+// that answers 404; last, in a browser without WebGPU, runs it on the CPU fallback.
 // Usage: node tests/e2e/app.mjs UAVLOC_BIN SCENE_DIR SCREENSHOT.png
 import { spawn } from "node:child_process";
 import { writeFileSync, mkdirSync, copyFileSync, existsSync } from "node:fs";
@@ -47,12 +47,14 @@ const url = await new Promise((resolve, reject) => {
 });
 console.log(`e2e: app at ${url}`);
 
-const browser = await chromium.launch({
+// WebGPU needs --enable-unsafe-webgpu here (SwiftShader); without it there is no adapter.
+const launch = (webgpu) => chromium.launch({
   executablePath: process.env.CHROMIUM || "/usr/bin/chromium",
-  args: ["--no-sandbox", "--enable-unsafe-webgpu"],
+  args: ["--no-sandbox", ...(webgpu ? ["--enable-unsafe-webgpu"] : [])],
   // A hang-up of the calling terminal must not close the browser mid-run.
   handleSIGHUP: false,
 });
+const browser = await launch(true);
 try {
   const page = await browser.newPage({ viewport: { width: 1400, height: 1000 } });
   const consoleErrors = [];
@@ -101,6 +103,7 @@ try {
   await vggtRun(page);
   const real = consoleErrors.filter((e) => !e.includes("favicon"));
   if (real.length) console.log(`e2e: console errors: ${real.join(" | ")}`);
+  await cpuFallback();
 } catch (e) {
   fail(String(e.stack || e));
 } finally {
@@ -166,11 +169,13 @@ async function vggtInfo(page, pattern) {
   return page.textContent("#vggt-info");
 }
 
-async function vggtRun(page) {
+// The demo with the VGGT engine on the fixture's weights (downloaded): random weights, so the
+// run finishes and says that it found no ground plane. Returns the page's messages.
+async function vggtDemo(page, label) {
   await page.check('input[name="engine"][value="vggt"]');
   await page.fill("#vggt-url", "scene/vggt-tiny/weights.safetensors");
   await page.click("#vggt-load");
-  console.log(`e2e: VGGT weights: "${await vggtInfo(page, /MB, from download/)}"`);
+  console.log(`e2e: VGGT weights: "${await vggtInfo(page, /MB, from (download|browser storage)/)}"`);
   await page.setInputFiles("#vggt-config", join(fixture, "config.json"));
   const t0 = Date.now();
   await page.click("#demo");
@@ -178,10 +183,28 @@ async function vggtRun(page) {
   await runEnd(page);
   const stage = await page.textContent("#stage");
   const msgs = await page.$$eval("#messages li", (l) => l.map((e) => e.textContent));
-  console.log(`e2e: VGGT demo run: "${stage}" after ${((Date.now() - t0) / 1000).toFixed(1)} s; ${msgs.join(" | ")}`);
-  // Random weights: the run finishes and says that it found no ground plane.
-  if (!stage.startsWith("finished")) fail(`the VGGT run did not finish: ${stage} ${msgs.join(" | ")}`);
-  if (!msgs.some((m) => m.includes("no plausible ground plane"))) fail(`no ground-plane message: ${msgs.join(" | ")}`);
+  console.log(`e2e: ${label}: "${stage}" after ${((Date.now() - t0) / 1000).toFixed(1)} s; ${msgs.join(" | ")}`);
+  if (!stage.startsWith("finished")) fail(`${label} did not finish: ${stage} ${msgs.join(" | ")}`);
+  if (!msgs.some((m) => m.includes("no plausible ground plane"))) fail(`${label}: no ground-plane message: ${msgs.join(" | ")}`);
+  return msgs;
+}
+
+// A browser without WebGPU: the VGGT engine falls back to the CPU, says so, and runs.
+async function cpuFallback() {
+  const b = await launch(false);
+  try {
+    const page = await b.newPage({ viewport: { width: 1400, height: 1000 } });
+    await page.goto(url);
+    await page.waitForFunction(() => document.getElementById("device").textContent.includes("uavloc"));
+    const msgs = await vggtDemo(page, "VGGT demo run without WebGPU");
+    if (!msgs.some((m) => m.includes("VGGT runs on the CPU"))) fail(`no CPU-fallback message: ${msgs.join(" | ")}`);
+  } finally {
+    await b.close();
+  }
+}
+
+async function vggtRun(page) {
+  await vggtDemo(page, "VGGT demo run");
   // A fresh page finds the weights in browser storage; "forget" removes them.
   await page.reload();
   await page.waitForFunction(() => document.getElementById("vggt-stored").textContent.startsWith("stored"));
