@@ -194,7 +194,9 @@ enum Command {
         #[arg(long, value_enum, default_value_t = Backend::Flex)]
         backend: Backend,
         /// Instead of writing outputs: time the satellite-wise path against VGGT on all frames
-        /// together for K = 1..N random candidates (with --images giving the UAV frames).
+        /// together (global attention alone, aggregator, whole model) for K = 1, 2, 3, 4, 6, 8,
+        /// … up to N random candidates of the size of --images (which gives the UAV frames),
+        /// with the fitted a + b·K + c·K² of each path and its query·key pair count.
         #[arg(long)]
         bench_k: Option<usize>,
     },
@@ -828,18 +830,72 @@ fn run(cli: Cli) -> Result<()> {
                 None => None,
             };
             if let Some(n) = bench_k {
+                use crate::vggt::bench::{self, Stage};
                 let [s, _, h, w] = imgs.dims();
                 anyhow::ensure!(
                     h == w,
                     "--bench-k uses square frames; {images:?} is {h}×{w}"
                 );
-                let ks: Vec<usize> = (1..=n).collect();
-                let rows = crate::vggt::bench::satwise_scaling(&model, s, h, &ks, &device)?;
+                anyhow::ensure!(n >= 1, "--bench-k needs N >= 1");
+                // K = 1, 2, 3, 4, 6, 8, 12, 16, … (2^i and 3·2^i) below N, and N
+                let mut ks: Vec<usize> = (0..usize::BITS - 2)
+                    .map(|i| 1usize << i)
+                    .take_while(|&p| p < n)
+                    .flat_map(|p| [p, 3 * p])
+                    .filter(|&k| k < n)
+                    .chain([n])
+                    .collect();
+                ks.sort_unstable();
+                ks.dedup();
+                let xs: Vec<f64> = ks.iter().map(|&k| k as f64).collect();
+                // Rows of K, satellite-wise, joint; then each path's fit a + b·K + c·K².
+                let table = |title: &str, rows: Vec<(f64, f64)>| {
+                    println!(
+                        "{title}:\n  {:>3} {:>16} {:>16}",
+                        "K", "satellite-wise", "joint"
+                    );
+                    for (k, (sw, j)) in ks.iter().zip(&rows) {
+                        println!("  {k:>3} {sw:>16.1} {j:>16.1}");
+                    }
+                    for (path, ys) in [
+                        (
+                            "satellite-wise",
+                            rows.iter().map(|r| r.0).collect::<Vec<_>>(),
+                        ),
+                        ("joint", rows.iter().map(|r| r.1).collect()),
+                    ] {
+                        match bench::fit_quadratic(&xs, &ys) {
+                            Some([a, b, c]) => {
+                                println!("  fit {path:<14} {a:.2} + {b:.2}·K + {c:.3}·K²")
+                            }
+                            None => println!("  fit {path:<14} needs 3 or more K"),
+                        }
+                    }
+                };
+                let reps = 3;
+                let t = bench::tokens_per_frame(model.config(), h);
                 println!(
-                    "VGGT on {name}, {s} UAV frames of {h}×{w}: K, satellite-wise ms, joint ms"
+                    "VGGT on {name}: {s} UAV frames and K random candidates of {h}×{w} \
+                     ({t} tokens each); times are the best of {reps} runs"
                 );
-                for r in rows {
-                    println!("  {:>3} {:>10.1} {:>10.1}", r.k, r.satwise_ms, r.joint_ms);
+                let pairs = ks.iter().map(|&k| {
+                    let (sw, j) = bench::global_pairs(model.config(), s, t, k);
+                    (sw as f64 / 1e6, j as f64 / 1e6)
+                });
+                table(
+                    "global attention, million query·key pairs (all blocks and heads)",
+                    pairs.collect(),
+                );
+                for (stage, what) in [
+                    (Stage::Attention, "global attention alone, ms"),
+                    (Stage::Aggregator, "aggregator, ms"),
+                    (Stage::Model, "whole model, ms"),
+                ] {
+                    let rows = bench::satwise_scaling(&model, stage, s, h, &ks, reps, &device)?;
+                    table(
+                        what,
+                        rows.iter().map(|r| (r.satwise_ms, r.joint_ms)).collect(),
+                    );
                 }
                 return Ok(());
             }
