@@ -51,30 +51,15 @@ pub fn fit_quadratic(xs: &[f64], ys: &[f64]) -> Option<[f64; 3]> {
     if distinct.len() < 3 {
         return None;
     }
-    // Normal equations M·p = r (M[i][j] = Σ x^(i+j), r[i] = Σ x^i·y) as an augmented matrix,
-    // positive definite here, solved by Gauss–Jordan elimination.
-    let mut m = [[0.0f64; 4]; 3];
+    // Normal equations M·p = r, M[i][j] = Σ x^(i+j), r[i] = Σ x^i·y.
+    let mut m = nalgebra::Matrix3::<f64>::zeros();
+    let mut r = nalgebra::Vector3::<f64>::zeros();
     for (&x, &y) in xs.iter().zip(ys) {
-        let pow = [1.0, x, x * x, x * x * x, x * x * x * x];
-        for (i, row) in m.iter_mut().enumerate() {
-            for (j, v) in row.iter_mut().take(3).enumerate() {
-                *v += pow[i + j];
-            }
-            row[3] += pow[i] * y;
-        }
+        let v = nalgebra::Vector3::new(1.0, x, x * x);
+        m += v * v.transpose();
+        r += v * y;
     }
-    for c in 0..3 {
-        let pivot = m[c];
-        for (r, row) in m.iter_mut().enumerate() {
-            if r != c {
-                let f = row[c] / pivot[c];
-                for (v, p) in row.iter_mut().zip(pivot) {
-                    *v -= f * p;
-                }
-            }
-        }
-    }
-    Some([0, 1, 2].map(|i| m[i][3] / m[i][i]))
+    m.cholesky().map(|c| c.solve(&r).into())
 }
 
 fn random<const D: usize>(shape: [usize; D], device: &Device) -> Tensor<D> {
