@@ -2,7 +2,7 @@
 //! synthetic scenes across seeds, trajectory kinds, altitudes and latitudes; each is
 //! reconstructed once and localized under the method (or every variant of the ablation).
 
-use crate::localize::{LocalizeOptions, Validation, localize};
+use crate::localize::{LocalizeOptions, Validation, groundwork, localize};
 use crate::metrics::SceneScore;
 use crate::pipeline;
 use crate::reconstruct::ClassicalEngine;
@@ -167,7 +167,17 @@ pub fn run(
                     error: Some(e.clone()),
                 },
                 Ok((s, tiles, descriptors, rec)) => {
-                    let loc = localize(rec, tiles, descriptors, &v.options, None, &mut |_, _| true);
+                    let loc = groundwork(rec, &v.options).and_then(|gw| {
+                        localize(
+                            rec,
+                            gw,
+                            tiles,
+                            descriptors,
+                            &v.options,
+                            None,
+                            &mut |_, _| true,
+                        )
+                    });
                     let r = pipeline::result(
                         &s.scene,
                         rec,
@@ -245,14 +255,18 @@ pub fn gallery_size(dir: &Path, sizes: &[usize], repeats: usize) -> Result<Galle
         let (mut best, mut retrieval, mut score) = (f64::INFINITY, f64::INFINITY, None);
         for _ in 0..repeats.max(1) {
             let t = web_time::Instant::now();
-            let loc = localize(
-                &rec,
-                &tiles[..n],
-                &descriptors[..n],
-                &LocalizeOptions::default(),
-                None,
-                &mut |_, _| true,
-            );
+            let o = LocalizeOptions::default();
+            let loc = groundwork(&rec, &o).and_then(|gw| {
+                localize(
+                    &rec,
+                    gw,
+                    &tiles[..n],
+                    &descriptors[..n],
+                    &o,
+                    None,
+                    &mut |_, _| true,
+                )
+            });
             best = best.min(t.elapsed().as_secs_f64());
             if let Some(ms) = loc.as_ref().ok().and_then(|l| {
                 l.timings_ms

@@ -210,33 +210,34 @@ pub async fn run(
         .map_err(|e| e.to_string())?;
     let reconstruct_ms = t.elapsed().as_secs_f64() * 1e3;
     let t = web_time::Instant::now();
-    let evidence = match engine {
-        AnyEngine::Vggt(e) => {
+    progress("ground plane", 0.6);
+    let gw = crate::localize::groundwork(&rec, opts);
+    let ground_ms = t.elapsed().as_secs_f64() * 1e3;
+    let t = web_time::Instant::now();
+    let evidence = match (engine, &gw) {
+        (AnyEngine::Vggt(e), Ok(gw)) => {
             progress("VGGT retrieval and validation", 0.6);
-            // Without a ground plane the localizer fails below and says why.
-            match crate::localize::groundwork(&rec, opts) {
-                Ok(gw) => crate::localize::vggt::evidence(e, clip, &rec, &gw, &tiles, opts)
-                    .await
-                    .map_err(|why| {
-                        warnings.push(format!("VGGT evidence: {why}; the BEV's is used"))
-                    })
-                    .ok(),
-                Err(_) => None,
-            }
+            crate::localize::vggt::evidence(e, clip, &rec, gw, &tiles, opts)
+                .await
+                .map_err(|why| warnings.push(format!("VGGT evidence: {why}; the BEV's is used")))
+                .ok()
         }
-        AnyEngine::Classical(_) => None,
+        _ => None,
     };
     let evidence_ms = t.elapsed().as_secs_f64() * 1e3;
     let t = web_time::Instant::now();
-    let loc = crate::localize::localize(
-        &rec,
-        &tiles,
-        &descriptors,
-        opts,
-        evidence.as_ref(),
-        &mut |stage, share| progress(stage, 0.6 + 0.4 * share),
-    );
-    let localize_ms = evidence_ms + t.elapsed().as_secs_f64() * 1e3;
+    let loc = gw.and_then(|gw| {
+        crate::localize::localize(
+            &rec,
+            gw,
+            &tiles,
+            &descriptors,
+            opts,
+            evidence.as_ref(),
+            &mut |stage, share| progress(stage, 0.6 + 0.4 * share),
+        )
+    });
+    let localize_ms = ground_ms + evidence_ms + t.elapsed().as_secs_f64() * 1e3;
     let mut timings: Vec<(&str, f64)> = vec![stage, ("reconstruct", reconstruct_ms)];
     if evidence.is_some() {
         timings.push(("vggt evidence", evidence_ms));

@@ -468,8 +468,16 @@ fn vggt_evidence_ranks_the_bev_crop_first_and_validates_with_satwise_terms() {
         .iter()
         .map(|t| uavloc::localize::matcher::tile_descriptor(&t.image))
         .collect();
-    let l = uavloc::localize::localize(&rec, &tiles, &descriptors, &o, Some(&ev), &mut |_, _| true)
-        .expect("the crop tile aligns");
+    let l = uavloc::localize::localize(
+        &rec,
+        gw,
+        &tiles,
+        &descriptors,
+        &o,
+        Some(&ev),
+        &mut |_, _| true,
+    )
+    .expect("the crop tile aligns");
     let cands: Vec<usize> = l.candidates.iter().map(|c| c.tile).collect();
     assert_eq!(cands, order);
     let col = |f: fn(&uavloc::localize::CandidateEvidence) -> f64| {

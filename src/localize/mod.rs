@@ -186,11 +186,13 @@ pub fn groundwork(rec: &Reconstruction, o: &LocalizeOptions) -> Result<Groundwor
     })
 }
 
-/// Localizes a reconstruction against a gallery whose tile descriptors are `descriptors`.
-/// An engine's own `evidence` (retrieval similarities, validation terms of its top-K) takes
-/// the place of the BEV's in the first round.
+/// Localizes a reconstruction, its ground and first BEV in `gw` ([`groundwork`]), against a
+/// gallery whose tile descriptors are `descriptors`. An engine's own `evidence` (retrieval
+/// similarities, validation terms of its top-K, built on the same `gw`) takes the place of the
+/// BEV's in the first round.
 pub fn localize(
     rec: &Reconstruction,
+    gw: Groundwork,
     tiles: &[GalleryTile],
     descriptors: &[Vec<f32>],
     o: &LocalizeOptions,
@@ -204,7 +206,7 @@ pub fn localize(
             descriptors.len()
         ));
     }
-    cancel(progress("ground plane", 0.0))?;
+    cancel(progress("retrieval", 0.0))?;
     let Groundwork {
         plane,
         height: h,
@@ -214,7 +216,7 @@ pub fn localize(
         bev: first,
         mut warnings,
         timings_ms: mut timings,
-    } = groundwork(rec, o)?;
+    } = gw;
     if tiles.len() == 1 {
         warnings.push("gallery: a single tile, so retrieval cannot rank anything".into());
     }
