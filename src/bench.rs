@@ -108,7 +108,12 @@ pub fn variants(ablation: bool, base: &LocalizeOptions) -> Vec<Variant> {
     let mut out: Vec<Variant> = (0..=3)
         .map(|r| v(format!("refine {r}"), &|o| o.refine = r))
         .collect();
-    for val in [Validation::None, Validation::Geometric, Validation::Feature] {
+    for val in [
+        Validation::None,
+        Validation::Geometric,
+        Validation::Feature,
+        Validation::Both,
+    ] {
         out.push(v(format!("validation {val:?}").to_lowercase(), &|o| {
             o.validation = val
         }));

@@ -53,7 +53,7 @@ impl Default for LocalizeOptions {
         LocalizeOptions {
             top_k: 10,
             refine: 0,
-            validation: Validation::Both,
+            validation: Validation::Consensus,
             altitudes_m: (0..7).map(|k| 50.0 * 2f64.sqrt().powi(k)).collect(),
             max_bev_px: 1024,
             seed: 11,
@@ -241,18 +241,28 @@ pub fn localize(
             matcher::query_descriptors(&raster, centre, tile_m / (cell * m)),
         )
     });
-    // Per tile: the best similarity over every query, and the scale it implies.
-    let mut best: Vec<(f32, f64)> = crate::par::map(descriptors.len(), |i| {
-        let mut b = (-1.0, 0.0);
-        for (m, q) in &queries {
-            let (s, idx) = matcher::descriptor::best_match(q, &descriptors[i]);
-            if s > b.0 {
-                let factor = matcher::descriptor::SCALES[idx / matcher::descriptor::ROTATIONS];
-                b = (s, m / factor);
-            }
-        }
-        b
+    // Per tile and altitude hypothesis: the similarity and the scale it implies.
+    let per_altitude: Vec<Vec<(f32, f64)>> = crate::par::map(descriptors.len(), |i| {
+        queries
+            .iter()
+            .map(|(m, q)| {
+                let (s, idx) = matcher::descriptor::best_match(q, &descriptors[i]);
+                (
+                    s,
+                    m / matcher::descriptor::SCALES[idx / matcher::descriptor::ROTATIONS],
+                )
+            })
+            .collect()
     });
+    // Per tile: the best over every hypothesis.
+    let mut best: Vec<(f32, f64)> = per_altitude
+        .iter()
+        .map(|v| {
+            v.iter()
+                .copied()
+                .fold((-1.0, 0.0), |b, x| if x.0 > b.0 { x } else { b })
+        })
+        .collect();
     if let Some(ev) = evidence {
         if ev.retrieval.len() != tiles.len() {
             return Err(format!(
@@ -277,15 +287,27 @@ pub fn localize(
             "alignment",
             0.4 + 0.5 * round as f64 / (o.refine + 1) as f64,
         ))?;
-        let mut cands: Vec<(Candidate, BevFrame)> = crate::par::map(top.len(), |k| {
-            let i = top[k];
-            // The retrieval's scale is rough: align under the altitude hypotheses nearest to it
-            // (after refinement, the known scale) and keep the best correlation.
-            let towards = north_up.as_ref().map_or(forward, |n| n.0.frame.north);
-            let scales: Vec<f64> = match &north_up {
-                Some(n) => vec![n.1],
-                None => nearest_scales(&queries, best[i].1),
-            };
+        // (tile, metres per unit) pairs to align. The altitude is one unknown for the whole
+        // clip, so in the first round each altitude hypothesis brings its own best tiles, at
+        // the scale its retrieval implies; an engine's ranking or a refinement round (known
+        // scale) brings its top K, each under the altitude hypotheses nearest its scale.
+        let jobs: Vec<(usize, f64)> = match &north_up {
+            Some(n) => top.iter().map(|&i| (i, n.1)).collect(),
+            None => {
+                let ranked = if evidence.is_some() {
+                    top.len()
+                } else {
+                    o.top_k / 2
+                };
+                let each = if evidence.is_some() { 0 } else { PER_ALTITUDE };
+                let ranked: Vec<(usize, f64)> =
+                    top.iter().take(ranked).map(|&i| (i, best[i].1)).collect();
+                first_round_jobs(&per_altitude, &queries, &ranked, each)
+            }
+        };
+        let towards = north_up.as_ref().map_or(forward, |n| n.0.frame.north);
+        let aligned: Vec<(Candidate, BevFrame)> = crate::par::map(jobs.len(), |k| {
+            let (i, m) = jobs[k];
             align_candidate(
                 &rec.points,
                 &plane,
@@ -293,12 +315,21 @@ pub fn localize(
                 &towards,
                 i,
                 &tiles[i],
-                &scales,
+                m,
                 cell,
                 best[i].0,
                 &frame,
             )
         });
+        let mut tried: Vec<Vec<(Candidate, BevFrame)>> = Vec::new();
+        for c in aligned {
+            match tried.iter_mut().find(|t| t[0].0.tile == c.0.tile) {
+                Some(t) => t.push(c),
+                None => tried.push(vec![c]),
+            }
+        }
+        let (mut cands, support) = agreeing_hypotheses(tried, tiles, o.top_k);
+        let top: Vec<usize> = cands.iter().map(|c| c.0.tile).collect();
         let valid: Vec<f64> = cands
             .iter()
             .map(|c| c.0.alignment.map_or(0.0, |a| a.valid_overlap_px as f64))
@@ -343,6 +374,7 @@ pub fn localize(
                 Validation::Geometric => geo[k],
                 Validation::Feature => feat[k],
                 Validation::Both => geo[k] + feat[k],
+                Validation::Consensus => geo[k] + feat[k] + support[k] as f64,
             };
         }
         let chosen = (0..cands.len())
@@ -431,16 +463,7 @@ pub fn localize(
                 let (i, half) = jobs[k];
                 let pts = half.map_or(&rec.points[..], |h| &halves[h][..]);
                 let (c2, f2) = align_candidate(
-                    pts,
-                    &plane,
-                    &centroid,
-                    &towards,
-                    i,
-                    &tiles[i],
-                    &[m],
-                    cell,
-                    best[i].0,
-                    &frame,
+                    pts, &plane, &centroid, &towards, i, &tiles[i], m, cell, best[i].0, &frame,
                 );
                 let mut v = placement(&c2, &f2, tiles, g.center);
                 if half.is_some() {
@@ -456,8 +479,7 @@ pub fn localize(
             });
             placements.extend(more);
         }
-        let tol_m = (0.02 * f64::from(g.width) * g.meters_per_pixel).max(5.0);
-        let agreement = validate::consensus(ci, &placements, tol_m);
+        let agreement = validate::consensus(ci, &placements, agreement_tol_m(&g));
         // Absolute evidence only (the softmax is relative to whatever else was retrieved): how
         // well the chosen tile correlates, and whether the other tiles covering that point put
         // the BEV in the same place.
@@ -497,14 +519,6 @@ pub fn localize(
 
 /// Altitude hypotheses each candidate is aligned under: those nearest its retrieval's scale.
 const ALTITUDES_ALIGNED: usize = 5;
-
-/// The metres-per-unit hypotheses of `queries` nearest (in ratio) to `m`.
-fn nearest_scales(queries: &[(f64, Vec<Vec<f32>>)], m: f64) -> Vec<f64> {
-    let mut s: Vec<f64> = queries.iter().map(|q| q.0).collect();
-    s.sort_by(|a, b| (a / m).ln().abs().total_cmp(&(b / m).ln().abs()));
-    s.truncate(ALTITUDES_ALIGNED);
-    s
-}
 
 /// The mean of the registered cameras' optical-axis intersections with the ground plane.
 fn look_point(rec: &Reconstruction, plane: &ground::Plane) -> Option<Vector3<f64>> {
@@ -646,10 +660,99 @@ fn rotate_to_north(f: &BevFrame, a: &Alignment) -> Vector3<f64> {
     f.north * c - f.east * s
 }
 
-/// Draws the BEV for one candidate under each metres-per-unit hypothesis `ms` (at the tile
-/// pixels per BEV cell that the first BEV's `cell` gives, two tile sides across), upsamples it
-/// to the matcher's working resolution and aligns it with the tile shrunk as much, keeping the
-/// best hypothesis; the alignment is returned in full tile pixels.
+/// Metres within which two placements of the BEV centre agree: 2 % of a tile side, ≥ 5 m.
+fn agreement_tol_m(g: &TileGeo) -> f64 {
+    (0.02 * f64::from(g.width) * g.meters_per_pixel).max(5.0)
+}
+
+/// Picks each candidate's hypothesis from `tried` (per candidate tile, its alignments under
+/// the scale hypotheses tried): the one that the most other candidate tiles agree with (correct
+/// alignments of different tiles put the BEV in one place, wrong ones scatter), then the best
+/// correlation; keeps the `k` best candidates so judged, by retrieval similarity. Returns the
+/// picks and their support (agreeing other tiles).
+fn agreeing_hypotheses(
+    tried: Vec<Vec<(Candidate, BevFrame)>>,
+    tiles: &[GalleryTile],
+    k: usize,
+) -> (Vec<(Candidate, BevFrame)>, Vec<usize>) {
+    let Some(first) = tried.first().and_then(|t| t.first()).map(|c| c.0.tile) else {
+        return (Vec::new(), Vec::new());
+    };
+    let origin = tiles[first].geo.center;
+    let (mut placed, mut group) = (Vec::new(), Vec::new());
+    for (g, t) in tried.iter().enumerate() {
+        for (c, f) in t {
+            placed.push(placement(c, f, tiles, origin));
+            group.push(g);
+        }
+    }
+    let support = validate::support(&placed, &group, agreement_tol_m(&tiles[first].geo));
+    let key = |s: usize, c: &Candidate| (s, c.alignment.map_or(-1.0, |a| a.peak));
+    let by_key = |a: &((Candidate, BevFrame), usize), b: &((Candidate, BevFrame), usize)| {
+        key(a.1, &a.0.0)
+            .partial_cmp(&key(b.1, &b.0.0))
+            .unwrap_or(std::cmp::Ordering::Equal)
+    };
+    let mut at = 0;
+    let mut picks = Vec::new();
+    for t in tried {
+        let n = t.len();
+        let best = t
+            .into_iter()
+            .zip(support[at..at + n].iter().copied())
+            .max_by(by_key)
+            .expect("a hypothesis per candidate");
+        picks.push(best);
+        at += n;
+    }
+    picks.sort_by(|a, b| by_key(b, a));
+    picks.truncate(k.max(1));
+    picks.sort_by(|a, b| b.0.0.retrieval.total_cmp(&a.0.0.retrieval));
+    picks.into_iter().unzip()
+}
+
+/// Tiles each altitude hypothesis brings to the first round by its own retrieval.
+const PER_ALTITUDE: usize = 4;
+
+/// The first round's (tile, metres per unit) pairs: each of `ranked` (tile, its best retrieval
+/// scale) under the `ALTITUDES_ALIGNED` altitude hypotheses nearest that scale, and each altitude
+/// hypothesis's `each` best tiles by its own retrieval; each pair at the scale that altitude's
+/// retrieval implies for that tile, none twice.
+fn first_round_jobs(
+    per_altitude: &[Vec<(f32, f64)>],
+    queries: &[(f64, Vec<Vec<f32>>)],
+    ranked: &[(usize, f64)],
+    each: usize,
+) -> Vec<(usize, f64)> {
+    let mut pairs: Vec<(usize, usize)> = Vec::new();
+    for &(i, m) in ranked {
+        let mut alts: Vec<usize> = (0..queries.len()).collect();
+        alts.sort_by(|&a, &b| {
+            (queries[a].0 / m)
+                .ln()
+                .abs()
+                .total_cmp(&(queries[b].0 / m).ln().abs())
+        });
+        pairs.extend(alts.into_iter().take(ALTITUDES_ALIGNED).map(|a| (i, a)));
+    }
+    for a in 0..queries.len() {
+        let sims: Vec<f32> = per_altitude.iter().map(|v| v[a].0).collect();
+        for (i, _) in evidence::rank(&sims).into_iter().take(each) {
+            if !pairs.contains(&(i, a)) {
+                pairs.push((i, a));
+            }
+        }
+    }
+    pairs
+        .into_iter()
+        .map(|(i, a)| (i, per_altitude[i][a].1))
+        .collect()
+}
+
+/// Draws the BEV for one candidate under the metres-per-unit hypothesis `m` (at the tile pixels
+/// per BEV cell that the first BEV's `cell` gives, two tile sides across), upsamples it to the
+/// matcher's working resolution and aligns it with the tile shrunk as much; the alignment is
+/// in full tile pixels.
 #[allow(clippy::too_many_arguments)]
 fn align_candidate(
     points: &[crate::reconstruct::Point],
@@ -658,7 +761,7 @@ fn align_candidate(
     towards: &Vector3<f64>,
     i: usize,
     tile: &GalleryTile,
-    ms: &[f64],
+    m: f64,
     cell: f64,
     retrieval: f32,
     fallback: &BevFrame,
@@ -666,17 +769,16 @@ fn align_candidate(
     let g = &tile.geo;
     // The points set the BEV's resolution (k tile pixels a cell); the matcher works on a tile
     // of at least ALIGN_SIDE pixels (ka tile pixels a BEV pixel).
-    let drawn: Vec<(f64, BevFrame, Raster, RgbImage)> = ms
-        .iter()
-        .filter_map(|&m| {
-            let k = shrink(cell * m, g.meters_per_pixel);
-            let ka = k.min((g.width.max(g.height) / ALIGN_SIDE).max(1));
-            let side = (2 * g.width.max(g.height) / k).clamp(32, 1024);
-            let k_cell = f64::from(k) * g.meters_per_pixel / m;
-            let up = (2 * g.width.max(g.height) / ka).clamp(32, 2048);
-            let up_cell = k_cell * f64::from(side) / f64::from(up);
-            let drawn = BevFrame::new(plane, centroid, towards, k_cell, side, side)?;
-            let frame = BevFrame::new(plane, centroid, towards, up_cell, up, up)?;
+    let k = shrink(cell * m, g.meters_per_pixel);
+    let ka = k.min((g.width.max(g.height) / ALIGN_SIDE).max(1));
+    let side = (2 * g.width.max(g.height) / k).clamp(32, 1024);
+    let k_cell = f64::from(k) * g.meters_per_pixel / m;
+    let up = (2 * g.width.max(g.height) / ka).clamp(32, 2048);
+    let up_cell = k_cell * f64::from(side) / f64::from(up);
+    let frames = BevFrame::new(plane, centroid, towards, k_cell, side, side)
+        .zip(BevFrame::new(plane, centroid, towards, up_cell, up, up));
+    let (alignment, frame) = match frames {
+        Some((drawn, frame)) => {
             let r = upsample(&raster_of(&rasterise(points, &drawn)), up);
             let small = image::imageops::resize(
                 &tile.image,
@@ -684,44 +786,30 @@ fn align_candidate(
                 (g.height / ka).max(16),
                 image::imageops::FilterType::Triangle,
             );
-            Some((m, frame, r, small))
-        })
-        .collect();
-    let pairs: Vec<(&Raster, &RgbImage)> = drawn.iter().map(|d| (&d.2, &d.3)).collect();
-    let best = matcher::align_best(&pairs).map(|(j, a)| {
-        let f = f64::from(g.width) / f64::from(drawn[j].3.width());
-        let a = Alignment {
-            scale: a.scale * f,
-            t: a.t.map(|v| v * f),
-            ..a
-        };
-        (a, drawn[j].1)
-    });
-    let m0 = ms.first().copied().unwrap_or(f64::NAN);
-    let (alignment, frame) = match best {
-        Some((a, frame)) => (Some(a), frame),
+            let f = f64::from(g.width) / f64::from(small.width());
+            let a = matcher::align(&r, &small).map(|a| Alignment {
+                scale: a.scale * f,
+                t: a.t.map(|v| v * f),
+                ..a
+            });
+            (a, frame)
+        }
         None => (
             None,
-            drawn.first().map_or(
-                BevFrame {
-                    cell: f64::NAN,
-                    ..*fallback
-                },
-                |d| d.1,
-            ),
+            BevFrame {
+                cell: f64::NAN,
+                ..*fallback
+            },
         ),
     };
-    let meters_per_unit = alignment.map_or(m0, |a| a.scale * g.meters_per_pixel / frame.cell);
-    (
-        Candidate {
-            tile: i,
-            retrieval,
-            alignment,
-            meters_per_unit,
-            geometric: 0.0,
-            feature: 0.0,
-            score: 0.0,
-        },
-        frame,
-    )
+    let candidate = Candidate {
+        tile: i,
+        retrieval,
+        alignment,
+        meters_per_unit: alignment.map_or(m, |a| a.scale * g.meters_per_pixel / frame.cell),
+        geometric: 0.0,
+        feature: 0.0,
+        score: 0.0,
+    };
+    (candidate, frame)
 }

@@ -13,6 +13,9 @@ pub enum Validation {
     Feature,
     /// Geometric plus feature score.
     Both,
+    /// Both, plus the number of other candidate tiles whose alignment puts the BEV in the
+    /// same place (the method's default).
+    Consensus,
 }
 
 /// Temperature of the feature softmax (correlations are in [−1, 1]).
@@ -53,32 +56,52 @@ pub struct Placement {
     pub footprint: [f64; 4],
 }
 
-/// Independent confirmation of the chosen placement: of the other candidates whose tile holds the
-/// chosen BEV centre (well inside, 10 % margin), the share that put it within `tol_m` metres and
-/// 5° of the chosen placement. `None` when no other verdict covers that point or the chosen one
-/// is not aligned.
+/// Whether two placements put the BEV centre within `tol_m` metres and 5° of each other.
+fn agree(a: &Placement, b: &Placement, tol_m: f64) -> bool {
+    let d = (a.east_north[0] - b.east_north[0]).hypot(a.east_north[1] - b.east_north[1]);
+    let dt = (a.theta - b.theta + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)
+        - std::f64::consts::PI;
+    d <= tol_m && dt.abs() <= 5f64.to_radians()
+}
+
+/// Per placement, how many other groups (candidate tiles) hold a placement agreeing with it
+/// ([`agree`]).
+pub fn support(p: &[Placement], group: &[usize], tol_m: f64) -> Vec<usize> {
+    (0..p.len())
+        .map(|i| {
+            let mut others: Vec<usize> = (0..p.len())
+                .filter(|&j| group[j] != group[i] && agree(&p[i], &p[j], tol_m))
+                .map(|j| group[j])
+                .collect();
+            others.dedup();
+            others.len()
+        })
+        .collect()
+}
+
+/// Independent confirmation of the chosen placement: of the other verdicts whose tile holds the
+/// chosen BEV centre (well inside, 10 % margin) or that agree with it although their tile lies
+/// beside it, the share that put it within `tol_m` metres and 5° of the chosen placement.
+/// `None` when no other verdict covers or confirms that point or the chosen one is not aligned.
 pub fn consensus(chosen: usize, p: &[Placement], tol_m: f64) -> Option<f64> {
     let c = p.get(chosen).copied().filter(|c| c.theta.is_finite())?;
     let [x, y] = c.east_north;
-    let (mut eligible, mut agree) = (0, 0);
+    let (mut eligible, mut agreeing) = (0, 0);
     for (j, q) in p.iter().enumerate() {
         if j == chosen {
             continue;
         }
         let [w, s, e, n] = q.footprint;
         let (mx, my) = (0.1 * (e - w), 0.1 * (n - s));
-        if x < w + mx || x > e - mx || y < s + my || y > n - my {
-            continue;
-        }
-        eligible += 1;
-        let d = (q.east_north[0] - x).hypot(q.east_north[1] - y);
-        let dt = (q.theta - c.theta + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)
-            - std::f64::consts::PI;
-        if d <= tol_m && dt.abs() <= 5f64.to_radians() {
-            agree += 1;
+        // (Written as "not outside": an unbounded footprint's margins are NaN.)
+        let covers = !(x < w + mx || x > e - mx || y < s + my || y > n - my);
+        let agrees = agree(&c, q, tol_m);
+        if covers || agrees {
+            eligible += 1;
+            agreeing += usize::from(agrees);
         }
     }
-    (eligible > 0).then(|| f64::from(agree) / f64::from(eligible))
+    (eligible > 0).then(|| agreeing as f64 / eligible as f64)
 }
 
 #[cfg(test)]
@@ -96,7 +119,7 @@ mod tests {
     }
 
     #[test]
-    fn consensus_counts_only_tiles_that_could_see_the_point() {
+    fn consensus_counts_tiles_that_could_see_the_point_or_agree() {
         let at = |x: f64, y: f64, theta: f64, fp: [f64; 4]| Placement {
             east_north: [x, y],
             theta,
@@ -109,12 +132,37 @@ mod tests {
             at(3.0, -2.0, 0.11, near),              // agrees
             at(40.0, 0.0, 0.1, near),               // too far
             at(0.0, 0.0, 0.5, near),                // wrong heading
-            at(0.0, 0.0, 0.1, far),                 // cannot see the point: not counted
+            at(50.0, 0.0, 0.1, far),                // cannot see the point, disagrees: not counted
             at(f64::NAN, f64::NAN, f64::NAN, near), // not aligned: against
+            at(1.0, 1.0, 0.1, far),                 // a tile beside the point that agrees
         ];
-        assert_eq!(consensus(0, &p, 10.0), Some(1.0 / 4.0));
-        assert_eq!(consensus(4, &p, 10.0), Some(2.0 / 5.0));
+        assert_eq!(consensus(0, &p, 10.0), Some(2.0 / 5.0));
         assert_eq!(consensus(0, &[p[0], p[4]], 10.0), None);
+        assert_eq!(consensus(0, &[p[0], p[6]], 10.0), Some(1.0));
         assert_eq!(consensus(5, &p, 10.0), None);
+        // A verdict judging the point wherever it falls (a half of the clip on the chosen tile).
+        let inf = f64::INFINITY;
+        let anywhere = at(40.0, 0.0, 0.1, [-inf, -inf, inf, inf]);
+        assert_eq!(consensus(0, &[p[0], anywhere], 10.0), Some(0.0));
+    }
+
+    #[test]
+    fn support_counts_other_tiles_once() {
+        let at = |x: f64, theta: f64| Placement {
+            east_north: [x, 0.0],
+            theta,
+            footprint: [0.0; 4],
+        };
+        // Tile 0 under two scales (both near 0 m), tile 1 near 0 m, tile 2 elsewhere, tile 3
+        // at the right place with the wrong heading.
+        let p = [
+            at(0.0, 1.0),
+            at(2.0, 1.0),
+            at(3.0, 1.01),
+            at(90.0, 1.0),
+            at(0.0, 2.0),
+        ];
+        let group = [0, 0, 1, 2, 3];
+        assert_eq!(support(&p, &group, 5.0), vec![1, 1, 1, 0, 0]);
     }
 }

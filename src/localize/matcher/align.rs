@@ -58,32 +58,15 @@ const MIN_SCOUT_SIDE: usize = 24;
 
 /// Aligns a BEV raster to a tile; `None` when either image is unusable or nothing overlaps.
 pub fn align(bev: &Raster, tile: &RgbImage) -> Option<Alignment> {
-    align_best(&[(bev, tile)]).map(|(_, a)| a)
-}
-
-/// Aligns several (BEV, tile) pairs — one place drawn under different scale hypotheses — and
-/// returns the best pair's index and alignment (the highest correlation at the fine level).
-pub fn align_best(pairs: &[(&Raster, &RgbImage)]) -> Option<(usize, Alignment)> {
     let mut fft = FftPlanner::<f32>::new();
-    let (i, peak, sim) = pairs
-        .iter()
-        .enumerate()
-        .filter_map(|(i, &(bev, tile))| {
-            let (peak, sim) = Pair::new(bev, tile, &mut fft)?.align(&mut fft)?;
-            Some((i, peak, sim))
-        })
-        .max_by(|a, b| a.1.total_cmp(&b.1))?;
-    let (bev, tile) = pairs[i];
-    Some((
-        i,
-        Alignment {
-            theta: sim.theta,
-            scale: sim.scale,
-            t: sim.t,
-            peak: peak as f32,
-            valid_overlap_px: overlap(bev, bev.checked_mask()?, tile, &sim),
-        },
-    ))
+    let (peak, sim) = Pair::new(bev, tile, &mut fft)?.align(&mut fft)?;
+    Some(Alignment {
+        theta: sim.theta,
+        scale: sim.scale,
+        t: sim.t,
+        peak: peak as f32,
+        valid_overlap_px: overlap(bev, bev.checked_mask()?, tile, &sim),
+    })
 }
 
 /// One (BEV, tile) pair's pyramid: fine (tile side ≈ FINE_SIDE), mid and coarse levels, and

@@ -7,7 +7,7 @@
 pub mod align;
 pub mod descriptor;
 
-pub use align::{Alignment, align, align_best};
+pub use align::{Alignment, align};
 pub use descriptor::{FeatureMap, features, pool, query_descriptors, similarity, tile_descriptor};
 
 use image::RgbImage;
