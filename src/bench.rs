@@ -108,12 +108,7 @@ pub fn variants(ablation: bool, base: &LocalizeOptions) -> Vec<Variant> {
     let mut out: Vec<Variant> = (0..=3)
         .map(|r| v(format!("refine {r}"), &|o| o.refine = r))
         .collect();
-    for val in [
-        Validation::None,
-        Validation::Geometric,
-        Validation::Feature,
-        Validation::Both,
-    ] {
+    for val in [Validation::None, Validation::Geometric, Validation::Feature] {
         out.push(v(format!("validation {val:?}").to_lowercase(), &|o| {
             o.validation = val
         }));

@@ -107,7 +107,7 @@ enum Command {
         /// BEV refinement iterations (0–3; on the synthetic suite 0 localizes most scenes).
         #[arg(long, default_value_t = LocalizeOptions::default().refine)]
         refine: usize,
-        #[arg(long, value_enum, default_value_t = Validation::Consensus)]
+        #[arg(long, value_enum, default_value_t = Validation::Both)]
         validation: Validation,
         /// Ignore the scene's field of view and estimate the focal length.
         #[arg(long)]

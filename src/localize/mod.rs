@@ -53,7 +53,7 @@ impl Default for LocalizeOptions {
         LocalizeOptions {
             top_k: 10,
             refine: 0,
-            validation: Validation::Consensus,
+            validation: Validation::Both,
             altitudes_m: (0..7).map(|k| 50.0 * 2f64.sqrt().powi(k)).collect(),
             max_bev_px: 1024,
             seed: 11,
@@ -297,7 +297,7 @@ pub fn localize(
                 let ranked = if evidence.is_some() {
                     top.len()
                 } else {
-                    o.top_k / 2
+                    RANKED
                 };
                 let each = if evidence.is_some() { 0 } else { PER_ALTITUDE };
                 let ranked: Vec<(usize, f64)> =
@@ -328,7 +328,7 @@ pub fn localize(
                 None => tried.push(vec![c]),
             }
         }
-        let (mut cands, support) = agreeing_hypotheses(tried, tiles, o.top_k);
+        let mut cands = agreeing_hypotheses(tried, tiles, o.top_k);
         let top: Vec<usize> = cands.iter().map(|c| c.0.tile).collect();
         let valid: Vec<f64> = cands
             .iter()
@@ -374,7 +374,6 @@ pub fn localize(
                 Validation::Geometric => geo[k],
                 Validation::Feature => feat[k],
                 Validation::Both => geo[k] + feat[k],
-                Validation::Consensus => geo[k] + feat[k] + support[k] as f64,
             };
         }
         let chosen = (0..cands.len())
@@ -516,9 +515,6 @@ pub fn localize(
         });
     }
 }
-
-/// Altitude hypotheses each candidate is aligned under: those nearest its retrieval's scale.
-const ALTITUDES_ALIGNED: usize = 5;
 
 /// The mean of the registered cameras' optical-axis intersections with the ground plane.
 fn look_point(rec: &Reconstruction, plane: &ground::Plane) -> Option<Vector3<f64>> {
@@ -668,15 +664,14 @@ fn agreement_tol_m(g: &TileGeo) -> f64 {
 /// Picks each candidate's hypothesis from `tried` (per candidate tile, its alignments under
 /// the scale hypotheses tried): the one that the most other candidate tiles agree with (correct
 /// alignments of different tiles put the BEV in one place, wrong ones scatter), then the best
-/// correlation; keeps the `k` best candidates so judged, by retrieval similarity. Returns the
-/// picks and their support (agreeing other tiles).
+/// correlation; keeps the `k` best candidates so judged, in retrieval order.
 fn agreeing_hypotheses(
     tried: Vec<Vec<(Candidate, BevFrame)>>,
     tiles: &[GalleryTile],
     k: usize,
-) -> (Vec<(Candidate, BevFrame)>, Vec<usize>) {
+) -> Vec<(Candidate, BevFrame)> {
     let Some(first) = tried.first().and_then(|t| t.first()).map(|c| c.0.tile) else {
-        return (Vec::new(), Vec::new());
+        return Vec::new();
     };
     let origin = tiles[first].geo.center;
     let (mut placed, mut group) = (Vec::new(), Vec::new());
@@ -708,11 +703,16 @@ fn agreeing_hypotheses(
     picks.sort_by(|a, b| by_key(b, a));
     picks.truncate(k.max(1));
     picks.sort_by(|a, b| b.0.0.retrieval.total_cmp(&a.0.0.retrieval));
-    picks.into_iter().unzip()
+    picks.into_iter().map(|p| p.0).collect()
 }
 
-/// Tiles each altitude hypothesis brings to the first round by its own retrieval.
-const PER_ALTITUDE: usize = 4;
+/// Tiles of the overall ranking that the first round aligns (under their nearest altitude
+/// hypotheses), and tiles each altitude hypothesis brings by its own retrieval: at most
+/// 7 × 5 + 7 × 3 = 56 alignments (README, "Localization", for the counts tried).
+const RANKED: usize = 7;
+const PER_ALTITUDE: usize = 3;
+/// Altitude hypotheses each ranked tile is aligned under: those nearest its retrieval's scale.
+const ALTITUDES_ALIGNED: usize = 5;
 
 /// The first round's (tile, metres per unit) pairs: each of `ranked` (tile, its best retrieval
 /// scale) under the `ALTITUDES_ALIGNED` altitude hypotheses nearest that scale, and each altitude

@@ -13,9 +13,6 @@ pub enum Validation {
     Feature,
     /// Geometric plus feature score.
     Both,
-    /// Both, plus the number of other candidate tiles whose alignment puts the BEV in the
-    /// same place (the method's default).
-    Consensus,
 }
 
 /// Temperature of the feature softmax (correlations are in [−1, 1]).

@@ -60,10 +60,9 @@ impl RunOptions {
                 "geometric" => Validation::Geometric,
                 "feature" => Validation::Feature,
                 "both" => Validation::Both,
-                "consensus" => Validation::Consensus,
                 other => {
                     return Err(format!(
-                        "options.validation: {other:?} is not none|geometric|feature|both|consensus"
+                        "options.validation: {other:?} is not none|geometric|feature|both"
                     ));
                 }
             };
