@@ -288,21 +288,21 @@ pub fn localize(
             0.4 + 0.5 * round as f64 / (o.refine + 1) as f64,
         ))?;
         // (tile, metres per unit) pairs to align. The altitude is one unknown for the whole
-        // clip, so in the first round each altitude hypothesis brings its own best tiles, at
-        // the scale its retrieval implies; an engine's ranking or a refinement round (known
-        // scale) brings its top K, each under the altitude hypotheses nearest its scale.
+        // clip, so in the first round each altitude hypothesis also brings its own best tiles,
+        // at the scale its retrieval implies; an engine's ranking brings its top K alone, each
+        // under the altitude hypotheses nearest its scale; a refinement round aligns its top K
+        // at the known scale.
         let jobs: Vec<(usize, f64)> = match &north_up {
             Some(n) => top.iter().map(|&i| (i, n.1)).collect(),
             None => {
-                let ranked = if evidence.is_some() {
-                    top.len()
-                } else {
-                    RANKED
+                let (ranked, each) = match evidence {
+                    Some(_) => (top.len(), 0),
+                    None => (RANKED, PER_ALTITUDE),
                 };
-                let each = if evidence.is_some() { 0 } else { PER_ALTITUDE };
                 let ranked: Vec<(usize, f64)> =
                     top.iter().take(ranked).map(|&i| (i, best[i].1)).collect();
-                first_round_jobs(&per_altitude, &queries, &ranked, each)
+                let ms: Vec<f64> = queries.iter().map(|q| q.0).collect();
+                first_round_jobs(&per_altitude, &ms, &ranked, each)
             }
         };
         let towards = north_up.as_ref().map_or(forward, |n| n.0.frame.north);
@@ -321,14 +321,7 @@ pub fn localize(
                 &frame,
             )
         });
-        let mut tried: Vec<Vec<(Candidate, BevFrame)>> = Vec::new();
-        for c in aligned {
-            match tried.iter_mut().find(|t| t[0].0.tile == c.0.tile) {
-                Some(t) => t.push(c),
-                None => tried.push(vec![c]),
-            }
-        }
-        let mut cands = agreeing_hypotheses(tried, tiles, o.top_k);
+        let mut cands = agreeing_hypotheses(aligned, tiles, o.top_k);
         let top: Vec<usize> = cands.iter().map(|c| c.0.tile).collect();
         let valid: Vec<f64> = cands
             .iter()
@@ -661,18 +654,25 @@ fn agreement_tol_m(g: &TileGeo) -> f64 {
     (0.02 * f64::from(g.width) * g.meters_per_pixel).max(5.0)
 }
 
-/// Picks each candidate's hypothesis from `tried` (per candidate tile, its alignments under
-/// the scale hypotheses tried): the one that the most other candidate tiles agree with (correct
+/// Picks each candidate tile's hypothesis from `aligned` (its alignments under the scale
+/// hypotheses tried): the one that the most other candidate tiles agree with (correct
 /// alignments of different tiles put the BEV in one place, wrong ones scatter), then the best
 /// correlation; keeps the `k` best candidates so judged, in retrieval order.
 fn agreeing_hypotheses(
-    tried: Vec<Vec<(Candidate, BevFrame)>>,
+    aligned: Vec<(Candidate, BevFrame)>,
     tiles: &[GalleryTile],
     k: usize,
 ) -> Vec<(Candidate, BevFrame)> {
-    let Some(first) = tried.first().and_then(|t| t.first()).map(|c| c.0.tile) else {
+    let Some(first) = aligned.first().map(|c| c.0.tile) else {
         return Vec::new();
     };
+    let mut tried: Vec<Vec<(Candidate, BevFrame)>> = Vec::new();
+    for c in aligned {
+        match tried.iter_mut().find(|t| t[0].0.tile == c.0.tile) {
+            Some(t) => t.push(c),
+            None => tried.push(vec![c]),
+        }
+    }
     let origin = tiles[first].geo.center;
     let (mut placed, mut group) = (Vec::new(), Vec::new());
     for (g, t) in tried.iter().enumerate() {
@@ -715,27 +715,27 @@ const PER_ALTITUDE: usize = 3;
 const ALTITUDES_ALIGNED: usize = 5;
 
 /// The first round's (tile, metres per unit) pairs: each of `ranked` (tile, its best retrieval
-/// scale) under the `ALTITUDES_ALIGNED` altitude hypotheses nearest that scale, and each altitude
-/// hypothesis's `each` best tiles by its own retrieval; each pair at the scale that altitude's
-/// retrieval implies for that tile, none twice.
+/// scale) under the `ALTITUDES_ALIGNED` altitude hypotheses (`altitude_ms`, metres per unit)
+/// nearest that scale, and each altitude hypothesis's `each` best tiles by its own retrieval;
+/// each pair at the scale that altitude's retrieval implies for that tile, none twice.
 fn first_round_jobs(
     per_altitude: &[Vec<(f32, f64)>],
-    queries: &[(f64, Vec<Vec<f32>>)],
+    altitude_ms: &[f64],
     ranked: &[(usize, f64)],
     each: usize,
 ) -> Vec<(usize, f64)> {
     let mut pairs: Vec<(usize, usize)> = Vec::new();
     for &(i, m) in ranked {
-        let mut alts: Vec<usize> = (0..queries.len()).collect();
+        let mut alts: Vec<usize> = (0..altitude_ms.len()).collect();
         alts.sort_by(|&a, &b| {
-            (queries[a].0 / m)
+            (altitude_ms[a] / m)
                 .ln()
                 .abs()
-                .total_cmp(&(queries[b].0 / m).ln().abs())
+                .total_cmp(&(altitude_ms[b] / m).ln().abs())
         });
         pairs.extend(alts.into_iter().take(ALTITUDES_ALIGNED).map(|a| (i, a)));
     }
-    for a in 0..queries.len() {
+    for a in 0..altitude_ms.len() {
         let sims: Vec<f32> = per_altitude.iter().map(|v| v[a].0).collect();
         for (i, _) in evidence::rank(&sims).into_iter().take(each) {
             if !pairs.contains(&(i, a)) {
