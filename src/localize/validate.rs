@@ -70,6 +70,7 @@ pub fn support(p: &[Placement], group: &[usize], tol_m: f64) -> Vec<usize> {
                 .filter(|&j| group[j] != group[i] && agree(&p[i], &p[j], tol_m))
                 .map(|j| group[j])
                 .collect();
+            others.sort_unstable();
             others.dedup();
             others.len()
         })
