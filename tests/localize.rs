@@ -22,11 +22,15 @@ fn generate(seed: u64, trajectory: Trajectory, dir: &Path) -> scene::LoadedScene
 }
 
 fn run(s: &scene::LoadedScene, cache: &Path) -> SceneRun {
+    run_with(s, cache, &LocalizeOptions::default())
+}
+
+fn run_with(s: &scene::LoadedScene, cache: &Path, o: &LocalizeOptions) -> SceneRun {
     run_scene(
         s,
         &s.clip().unwrap(),
         &AnyEngine::Classical(ClassicalEngine::default()),
-        &LocalizeOptions::default(),
+        o,
         cache,
         &mut |_, _| true,
     )
@@ -80,6 +84,20 @@ fn orbits_are_localized_within_the_targets_or_flagged() {
         }
     }
     assert!(placed.len() >= 2, "{} of 3 orbits placed", placed.len());
+
+    // Refinement rounds start from the first round's alignments: a placed clip stays placed.
+    let (_, s, _) = &placed[0];
+    let refined = run_with(
+        s,
+        cache.path(),
+        &LocalizeOptions {
+            refine: 2,
+            ..LocalizeOptions::default()
+        },
+    );
+    let m = score(s, &refined.result);
+    println!("with 2 refinement rounds:\n{}", metrics::table(&m));
+    assert!(within_targets(&m), "refinement lost a placed orbit");
 
     // A placed clip against only the distractor towns' tiles: the answer must say that it is
     // unsure (a low confidence and a warning), not be a confident wrong place.

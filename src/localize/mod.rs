@@ -280,6 +280,18 @@ pub fn localize(
 
     let mut round = 0;
     let mut north_up: Option<(Bev, f64)> = None;
+    // The last round's candidates, chosen one, correlations and BEV, kept in case the next
+    // round aligns nothing.
+    type Round = (
+        Vec<(Candidate, BevFrame)>,
+        usize,
+        Vec<f64>,
+        Option<(Bev, f64)>,
+    );
+    let mut previous: Option<Round> = None;
+    // The last round's aligned candidates (tile, alignment, BEV frame), which a refinement
+    // round aligns again starting from where they were.
+    let mut kept: Vec<(usize, Alignment, BevFrame)> = Vec::new();
     loop {
         let ranking = evidence::rank(&best.iter().map(|b| b.0).collect::<Vec<_>>());
         let top: Vec<usize> = ranking.iter().take(o.top_k).map(|r| r.0).collect();
@@ -291,9 +303,13 @@ pub fn localize(
         // clip, so in the first round each altitude hypothesis also brings its own best tiles,
         // at the scale its retrieval implies; an engine's ranking brings its top K alone, each
         // under the altitude hypotheses nearest its scale; a refinement round aligns its top K
-        // at the known scale.
+        // and the last round's candidates at the known scale, so it can only add candidates.
         let jobs: Vec<(usize, f64)> = match &north_up {
-            Some(n) => top.iter().map(|&i| (i, n.1)).collect(),
+            Some(n) => {
+                let mut tiles = top.clone();
+                tiles.extend(kept.iter().map(|c| c.0).filter(|i| !top.contains(i)));
+                tiles.into_iter().map(|i| (i, n.1)).collect()
+            }
             None => {
                 let (ranked, each) = match evidence {
                     Some(_) => (top.len(), 0),
@@ -308,6 +324,7 @@ pub fn localize(
         let towards = north_up.as_ref().map_or(forward, |n| n.0.frame.north);
         let aligned: Vec<(Candidate, BevFrame)> = crate::par::map(jobs.len(), |k| {
             let (i, m) = jobs[k];
+            let earlier = kept.iter().find(|c| c.0 == i).map(|c| (&c.1, &c.2));
             align_candidate(
                 &rec.points,
                 &plane,
@@ -319,6 +336,7 @@ pub fn localize(
                 cell,
                 best[i].0,
                 &frame,
+                earlier,
             )
         });
         let mut cands = agreeing_hypotheses(aligned, tiles, o.top_k);
@@ -359,6 +377,13 @@ pub fn localize(
                 validate::feature(&peaks),
             ),
         };
+        // Candidates that put the BEV in one place are one answer: their softmax mass is pooled.
+        let g0 = tiles[cands.first().map_or(0, |c| c.0.tile)].geo;
+        let placed: Vec<validate::Placement> = cands
+            .iter()
+            .map(|(c, f)| placement(c, f, tiles, g0.center))
+            .collect();
+        let feat = validate::pooled(&feat, &placed, agreement_tol_m(&g0));
         for (k, (c, _)) in cands.iter_mut().enumerate() {
             c.geometric = geo[k];
             c.feature = feat[k];
@@ -380,10 +405,21 @@ pub fn localize(
             },
             &mut t0,
         );
-        let Some(ci) = chosen else {
-            return Err("no candidate tile could be aligned with the BEV".into());
+        // A refinement round that aligns nothing keeps the round before it.
+        let (cands, ci, peaks, last) = match (chosen, previous.take()) {
+            (Some(ci), _) => (cands, ci, peaks, round >= o.refine),
+            (None, Some(p)) => {
+                warnings.push(format!(
+                    "refinement round {round} aligned no candidate tile; round {} is kept",
+                    round - 1
+                ));
+                north_up = p.3;
+                (p.0, p.1, p.2, true)
+            }
+            (None, None) => return Err("no candidate tile could be aligned with the BEV".into()),
         };
-        if round < o.refine {
+        if !last {
+            previous = Some((cands.clone(), ci, peaks.clone(), north_up.clone()));
             // Refine: the chosen alignment fixes heading and scale; redraw the BEV north-up at
             // the tile's resolution and retrieve again with that scale.
             let (c, f) = &cands[ci];
@@ -403,6 +439,10 @@ pub fn localize(
             for (i, d) in descriptors.iter().enumerate() {
                 best[i] = (matcher::similarity(&q, d), m);
             }
+            kept = cands
+                .iter()
+                .filter_map(|(c, f)| Some((c.tile, c.alignment?, *f)))
+                .collect();
             north_up = Some((nb, m));
             round += 1;
             continue;
@@ -456,6 +496,7 @@ pub fn localize(
                 let pts = half.map_or(&rec.points[..], |h| &halves[h][..]);
                 let (c2, f2) = align_candidate(
                     pts, &plane, &centroid, &towards, i, &tiles[i], m, cell, best[i].0, &frame,
+                    None,
                 );
                 let mut v = placement(&c2, &f2, tiles, g.center);
                 if half.is_some() {
@@ -649,6 +690,19 @@ fn rotate_to_north(f: &BevFrame, a: &Alignment) -> Vector3<f64> {
     f.north * c - f.east * s
 }
 
+/// An alignment `a` of a BEV drawn in frame `from` as the similarity from frame `to`'s pixels
+/// into the same tile's (both frames lie on one ground plane, so the composite is one).
+fn carry(a: &Alignment, from: &BevFrame, to: &BevFrame) -> Similarity2 {
+    let map = |px: [f64; 2]| sim(a).apply(from.to_px(&to.from_px(px)).0);
+    let (o, x) = (map([0.0, 0.0]), map([1.0, 0.0]));
+    let d = [x[0] - o[0], x[1] - o[1]];
+    Similarity2 {
+        theta: d[1].atan2(d[0]).rem_euclid(std::f64::consts::TAU),
+        scale: d[0].hypot(d[1]),
+        t: o,
+    }
+}
+
 /// Metres within which two placements of the BEV centre agree: 2 % of a tile side, ≥ 5 m.
 fn agreement_tol_m(g: &TileGeo) -> f64 {
     (0.02 * f64::from(g.width) * g.meters_per_pixel).max(5.0)
@@ -765,6 +819,7 @@ fn align_candidate(
     cell: f64,
     retrieval: f32,
     fallback: &BevFrame,
+    earlier: Option<(&Alignment, &BevFrame)>,
 ) -> (Candidate, BevFrame) {
     let g = &tile.geo;
     // The points set the BEV's resolution (k tile pixels a cell); the matcher works on a tile
@@ -787,7 +842,16 @@ fn align_candidate(
                 image::imageops::FilterType::Triangle,
             );
             let f = f64::from(g.width) / f64::from(small.width());
-            let a = matcher::align(&r, &small).map(|a| Alignment {
+            // An earlier alignment, carried into this BEV's pixels and the shrunk tile's.
+            let hint = earlier.map(|(a, from)| {
+                let s = carry(a, from, &frame);
+                Similarity2 {
+                    scale: s.scale / f,
+                    t: s.t.map(|v| v / f),
+                    ..s
+                }
+            });
+            let a = matcher::align(&r, &small, hint).map(|a| Alignment {
                 scale: a.scale * f,
                 t: a.t.map(|v| v * f),
                 ..a
@@ -812,4 +876,38 @@ fn align_candidate(
         score: 0.0,
     };
     (candidate, frame)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_carried_alignment_sends_each_ground_point_to_the_same_tile_pixel() {
+        let plane = ground::Plane {
+            normal: Vector3::new(0.1, -0.2, 1.0).normalize(),
+            d: 0.5,
+        };
+        let c = Vector3::new(1.0, 2.0, 0.3);
+        let from = BevFrame::new(&plane, &c, &Vector3::new(1.0, 0.3, 0.0), 0.02, 300, 300).unwrap();
+        let to = BevFrame::new(&plane, &c, &Vector3::new(-0.4, 1.0, 0.2), 0.03, 200, 200).unwrap();
+        let a = Alignment {
+            theta: 0.7,
+            scale: 1.3,
+            t: [40.0, -25.0],
+            peak: 0.5,
+            valid_overlap_px: 0,
+        };
+        let carried = carry(&a, &from, &to);
+        for px in [[10.0, 20.0], [150.0, 30.0], [80.0, 190.0]] {
+            let p = to.from_px(px);
+            let want = sim(&a).apply(from.to_px(&p).0);
+            let got = carried.apply(px);
+            assert!(
+                (want[0] - got[0]).hypot(want[1] - got[1]) < 1e-6,
+                "{want:?} {got:?}"
+            );
+        }
+        assert!((carried.scale - 1.3 * 0.03 / 0.02).abs() < 1e-9);
+    }
 }

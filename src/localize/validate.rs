@@ -1,6 +1,7 @@
 //! Candidate validation: the geometric score `S_i = N_i / ΣN − d_i / max d` (valid BEV pixels
 //! landing in the tile, distance of the aligned BEV centre from the tile centre) and the
-//! feature score, a softmax of the alignment correlations over the candidates.
+//! feature score, a softmax of the alignment correlations over the candidates, pooled over the
+//! candidates that put the BEV in one place.
 
 /// Which validation picks the reference candidate (the ablation of the method).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -41,6 +42,21 @@ pub fn feature(peaks: &[f64]) -> Vec<f64> {
         .collect();
     let sum: f64 = e.iter().sum();
     e.iter().map(|v| v / sum).collect()
+}
+
+/// Per candidate, the summed scores of the candidates whose placements agree with its own
+/// ([`agree`]), itself included: candidates of different tiles that put the BEV in one place
+/// are one answer, so the softmax mass they split between them is pooled.
+pub fn pooled(scores: &[f64], p: &[Placement], tol_m: f64) -> Vec<f64> {
+    (0..scores.len())
+        .map(|i| {
+            scores[i]
+                + (0..scores.len())
+                    .filter(|&j| j != i && agree(&p[i], &p[j], tol_m))
+                    .map(|j| scores[j])
+                    .sum::<f64>()
+        })
+        .collect()
 }
 
 /// A candidate's verdict on where the BEV is: its centre in metres east/north of a common
@@ -142,6 +158,18 @@ mod tests {
         let inf = f64::INFINITY;
         let anywhere = at(40.0, 0.0, 0.1, [-inf, -inf, inf, inf]);
         assert_eq!(consensus(0, &[p[0], anywhere], 10.0), Some(0.0));
+    }
+
+    #[test]
+    fn pooled_sums_the_agreeing_scores() {
+        let at = |x: f64| Placement {
+            east_north: [x, 0.0],
+            theta: 0.5,
+            footprint: [0.0; 4],
+        };
+        let p = [at(0.0), at(3.0), at(90.0), at(f64::NAN)];
+        let pooled = pooled(&[0.3, 0.3, 0.35, 0.05], &p, 5.0);
+        assert_eq!(pooled, vec![0.6, 0.6, 0.35, 0.05]);
     }
 
     #[test]

@@ -12,6 +12,7 @@
 //!    at tile side ≈ 128 px; the best NCC there is refined at ≈ 256 px.
 
 use super::{Plane, Raster, Weighted, blur, downsample, gradient, normalised_grey, to_weighted};
+use crate::localize::absolute::Similarity2;
 use image::RgbImage;
 use rustfft::FftPlanner;
 use rustfft::num_complex::Complex;
@@ -57,9 +58,11 @@ const SCOUTED: usize = 12;
 const MIN_SCOUT_SIDE: usize = 24;
 
 /// Aligns a BEV raster to a tile; `None` when either image is unusable or nothing overlaps.
-pub fn align(bev: &Raster, tile: &RgbImage) -> Option<Alignment> {
+/// A `hint`, a similarity known from elsewhere (an earlier BEV's alignment), is refined
+/// alongside the searched hypotheses; the best NCC still wins.
+pub fn align(bev: &Raster, tile: &RgbImage, hint: Option<Similarity2>) -> Option<Alignment> {
     let mut fft = FftPlanner::<f32>::new();
-    let (peak, sim) = Pair::new(bev, tile, &mut fft)?.align(&mut fft)?;
+    let (peak, sim) = Pair::new(bev, tile, &mut fft)?.align(hint, &mut fft)?;
     Some(Alignment {
         theta: sim.theta,
         scale: sim.scale,
@@ -110,7 +113,7 @@ impl Pair {
     /// and its best SCOUTED join the peaks at the coarse level; the best FINALISTS there are
     /// refined at the middle level, the winner with its other quarter turns, then at the fine
     /// level. Returns the fine level's NCC and the similarity.
-    fn align(&self, fft: &mut FftPlanner<f32>) -> Option<(f64, Sim)> {
+    fn align(&self, hint: Option<Similarity2>, fft: &mut FftPlanner<f32>) -> Option<(f64, Sim)> {
         let peaks = quarter_turns(&log_polar_peaks(&self.mid.bev, &self.mid.tile, fft), &[]);
         let sweep: Vec<(f64, f64)> = (0..(90.0 / SWEEP_STEP_DEG) as usize)
             .flat_map(|a| SWEEP_SCALES.map(|s| ((a as f64 * SWEEP_STEP_DEG).to_radians(), s)))
@@ -131,9 +134,18 @@ impl Pair {
             let sim = refine(&self.mid, sim, 20)?;
             Some((ncc(&self.mid, &sim)?, sim))
         };
+        let hinted = hint.map(|h| {
+            let sim = Sim {
+                theta: h.theta,
+                scale: h.scale,
+                t: h.t,
+            };
+            (f64::NAN, sim)
+        });
         let best = screened
             .iter()
             .take(FINALISTS)
+            .chain(&hinted)
             .filter_map(|&(_, sim)| refined(sim))
             .max_by(|a, b| a.0.total_cmp(&b.0))?;
         // Grids look alike a quarter turn away: the winner's other quarter turns are tried too.
@@ -922,10 +934,10 @@ mod tests {
                     mask: pb.mask.clone(),
                 };
                 let start = std::time::Instant::now();
-                let a = align(&raster, &tile(mosaic, r, c));
+                let a = align(&raster, &tile(mosaic, r, c), None);
                 time += start.elapsed().as_secs_f64();
                 total += 1;
-                let wrong_peak = align(&raster, &wrong).map_or(-1.0, |w| w.peak);
+                let wrong_peak = align(&raster, &wrong, None).map_or(-1.0, |w| w.peak);
                 let Some(a) = a else {
                     println!("{} {k}: none", SCENES[si]);
                     continue;
@@ -973,6 +985,38 @@ mod tests {
     }
 
     #[test]
+    fn a_hint_is_refined_and_a_wrong_one_loses_to_the_search() {
+        let mosaic = load("0001-mosaic.jpg");
+        let origin = [(2 * STRIDE) as f64, (2 * STRIDE) as f64];
+        let pb = pseudo_bev(&mosaic, origin, 2.0, 48.0, 11);
+        let raster = Raster {
+            rgb: pb.rgb.clone(),
+            mask: pb.mask.clone(),
+        };
+        let t = tile(&mosaic, 2, 2);
+        let searched = align(&raster, &t, None).expect("aligns");
+        // Near the truth (1°, 2 %, 6 px off): refined onto it.
+        let near = Similarity2 {
+            theta: pb.theta + 1f64.to_radians(),
+            scale: pb.scale * 1.02,
+            t: [pb.t[0] + 6.0, pb.t[1] - 6.0],
+        };
+        let a = align(&raster, &t, Some(near)).expect("aligns");
+        let (dth, ds, dt) = errors(&a, &pb, 512.0);
+        assert!(dth < 2.0 && ds < 0.02 && dt < 3.0, "{dth} {ds} {dt}");
+        // Far from it: the searched alignment, with its correlation, still wins.
+        let far = Similarity2 {
+            theta: pb.theta + 1.0,
+            scale: pb.scale * 0.8,
+            t: [pb.t[0] + 150.0, pb.t[1]],
+        };
+        let b = align(&raster, &t, Some(far)).expect("aligns");
+        assert!(b.peak >= searched.peak - 1e-6, "{b:?} {searched:?}");
+        let (dth, _, dt) = errors(&b, &pb, 512.0);
+        assert!(dth < 2.0 && dt < 3.0, "{dth} {dt}");
+    }
+
+    #[test]
     fn valid_overlap_counts_pixels_inside_the_tile() {
         let tile_img = load("0001-mosaic.jpg");
         let t = tile(&tile_img, 2, 2);
@@ -983,7 +1027,7 @@ mod tests {
             t: [256.0, 0.0],
         };
         assert_eq!(overlap(&bev, &bev.mask, &t, &sim), 256 * 512);
-        let a = align(&bev, &t).expect("aligns to itself");
+        let a = align(&bev, &t, None).expect("aligns to itself");
         assert!(
             a.t[0].abs() < 0.5 && a.t[1].abs() < 0.5 && (a.scale - 1.0).abs() < 1e-3,
             "{a:?}"
@@ -1004,7 +1048,8 @@ mod tests {
                     rgb: RgbImage::new(0, 0),
                     mask: Vec::new()
                 },
-                &tile_img
+                &tile_img,
+                None
             )
             .is_none()
         );
@@ -1014,16 +1059,24 @@ mod tests {
                     rgb: RgbImage::new(64, 64),
                     mask: vec![true; 5]
                 },
-                &tile_img
+                &tile_img,
+                None
             )
             .is_none()
         );
-        assert!(align(&Raster::full(RgbImage::new(64, 64)), &RgbImage::new(0, 0)).is_none());
-        assert!(align(&Raster::full(RgbImage::new(64, 64)), &tile_img).is_none());
+        assert!(
+            align(
+                &Raster::full(RgbImage::new(64, 64)),
+                &RgbImage::new(0, 0),
+                None
+            )
+            .is_none()
+        );
+        assert!(align(&Raster::full(RgbImage::new(64, 64)), &tile_img, None).is_none());
         let holes = Raster {
             rgb: RgbImage::new(64, 64),
             mask: vec![false; 64 * 64],
         };
-        assert!(align(&holes, &tile_img).is_none());
+        assert!(align(&holes, &tile_img, None).is_none());
     }
 }
