@@ -236,9 +236,14 @@ pub struct GallerySize {
 }
 
 /// Reconstructs the scene once, describes its whole gallery without the cache, then localizes
-/// it against the first n tiles (the true site's come first) for each n in `sizes`, keeping the
-/// fastest of `repeats` runs.
-pub fn gallery_size(dir: &Path, sizes: &[usize], repeats: usize) -> Result<GallerySize, String> {
+/// it against the first n tiles (the true site's come first) for each n in `sizes` with options
+/// `o`, keeping the fastest of `repeats` runs.
+pub fn gallery_size(
+    dir: &Path,
+    sizes: &[usize],
+    repeats: usize,
+    o: &LocalizeOptions,
+) -> Result<GallerySize, String> {
     let s = crate::scene::load(dir).map_err(|e| e.to_string())?;
     let clip = s.clip()?;
     let (tiles, _) = crate::gallery::load(&s)?;
@@ -255,14 +260,13 @@ pub fn gallery_size(dir: &Path, sizes: &[usize], repeats: usize) -> Result<Galle
         let (mut best, mut retrieval, mut score) = (f64::INFINITY, f64::INFINITY, None);
         for _ in 0..repeats.max(1) {
             let t = web_time::Instant::now();
-            let o = LocalizeOptions::default();
-            let loc = groundwork(&rec, &o).and_then(|gw| {
+            let loc = groundwork(&rec, o).and_then(|gw| {
                 localize(
                     &rec,
                     gw,
                     &tiles[..n],
                     &descriptors[..n],
-                    &o,
+                    o,
                     None,
                     &mut |_, _| true,
                 )

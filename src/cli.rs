@@ -711,8 +711,16 @@ fn run(cli: Cli) -> Result<()> {
                         println!("  {:<28} {how} in {:.2} s", p.name, p.seconds);
                     };
                     let p = crate::bench::prepare(&root, &[cfg], &mut log)?;
-                    let g = crate::bench::gallery_size(&p[0].dir, &[25, 50, 100, 201], 3)
-                        .map_err(anyhow::Error::msg)?;
+                    let g = crate::bench::gallery_size(
+                        &p[0].dir,
+                        &[25, 50, 100, 201],
+                        3,
+                        &LocalizeOptions {
+                            refine,
+                            ..LocalizeOptions::default()
+                        },
+                    )
+                    .map_err(anyhow::Error::msg)?;
                     println!(
                         "reconstruction {:.2} s; descriptors of {} tiles {:.2} s ({:.1} ms a tile, apart)",
                         g.reconstruct_s,

@@ -280,14 +280,7 @@ pub fn localize(
 
     let mut round = 0;
     let mut north_up: Option<(Bev, f64)> = None;
-    // The last round's candidates, chosen one, correlations and BEV, kept in case the next
-    // round aligns nothing.
-    type Round = (
-        Vec<(Candidate, BevFrame)>,
-        usize,
-        Vec<f64>,
-        Option<(Bev, f64)>,
-    );
+    // The last round, kept in case the next one aligns nothing.
     let mut previous: Option<Round> = None;
     // The last round's aligned candidates (tile, alignment, BEV frame), which a refinement
     // round aligns again starting from where they were.
@@ -406,20 +399,38 @@ pub fn localize(
             &mut t0,
         );
         // A refinement round that aligns nothing keeps the round before it.
-        let (cands, ci, peaks, last) = match (chosen, previous.take()) {
-            (Some(ci), _) => (cands, ci, peaks, round >= o.refine),
+        let (this, last) = match (chosen, previous.take()) {
+            (Some(chosen), _) => {
+                let this = Round {
+                    cands,
+                    chosen,
+                    peaks,
+                    placed,
+                    origin: g0.center,
+                    north_up: north_up.clone(),
+                };
+                (this, round >= o.refine)
+            }
             (None, Some(p)) => {
                 warnings.push(format!(
                     "refinement round {round} aligned no candidate tile; round {} is kept",
                     round - 1
                 ));
-                north_up = p.3;
-                (p.0, p.1, p.2, true)
+                (p, true)
             }
             (None, None) => return Err("no candidate tile could be aligned with the BEV".into()),
         };
+        let Round {
+            cands,
+            chosen: ci,
+            peaks,
+            placed: mut placements,
+            origin,
+            north_up: this_bev,
+        } = this.clone();
+        north_up = this_bev;
         if !last {
-            previous = Some((cands.clone(), ci, peaks.clone(), north_up.clone()));
+            previous = Some(this);
             // Refine: the chosen alignment fixes heading and scale; redraw the BEV north-up at
             // the tile's resolution and retrieve again with that scale.
             let (c, f) = &cands[ci];
@@ -460,12 +471,12 @@ pub fn localize(
             let (e, n) = g.east_north(a.apply([x, y]));
             crate::geo::from_east_north(g.center, e, n)
         });
-        let peak = peaks[ci];
+        // The answer is a place: its strength is the best correlation of the candidates that
+        // put the BEV there.
+        let peak = validate::agreeing(ci, &placements, agreement_tol_m(&g))
+            .map(|k| peaks[k])
+            .fold(peaks[ci], f64::max);
         // Confirmation: also align the (up to 3) other gallery tiles that cover the chosen place.
-        let mut placements: Vec<_> = cands
-            .iter()
-            .map(|(c, f)| placement(c, f, tiles, g.center))
-            .collect();
         if let Some(p) = placements.get(ci).copied() {
             let taken: Vec<usize> = cands.iter().map(|c| c.0.tile).collect();
             let towards = north_up.as_ref().map_or(forward, |n| n.0.frame.north);
@@ -487,7 +498,7 @@ pub fn localize(
             ];
             let mut jobs: Vec<(usize, Option<usize>)> = vec![(c.tile, Some(0)), (c.tile, Some(1))];
             jobs.extend(
-                covering(tiles, g.center, p.east_north, &taken, 3)
+                covering(tiles, origin, p.east_north, &taken, 3)
                     .into_iter()
                     .map(|i| (i, None)),
             );
@@ -498,7 +509,7 @@ pub fn localize(
                     pts, &plane, &centroid, &towards, i, &tiles[i], m, cell, best[i].0, &frame,
                     None,
                 );
-                let mut v = placement(&c2, &f2, tiles, g.center);
+                let mut v = placement(&c2, &f2, tiles, origin);
                 if half.is_some() {
                     // A half judges the chosen placement wherever it fell on the tile.
                     v.footprint = [
@@ -520,7 +531,7 @@ pub fn localize(
         let confidence = agreement.unwrap_or(0.5) * (0.5 + 0.5 * strength);
         if confidence < 0.3 {
             warnings.push(format!(
-                "low confidence {confidence:.2}: the best alignment (tile {}) correlates at {peak:.2} and {}; the site may not be in the gallery",
+                "low confidence {confidence:.2}: the chosen place (tile {}) correlates at {peak:.2} at best and {}; the site may not be in the gallery",
                 tiles[c.tile].id,
                 agreement.map_or("no other tile covers that place".into(), |a| format!(
                     "{:.0} % of the other tiles covering that place agree",
@@ -548,6 +559,19 @@ pub fn localize(
             timings_ms: timings,
         });
     }
+}
+
+/// One round's validated candidates, the chosen one, their correlations and placements (metres
+/// east/north of `origin`), and the north-up BEV and scale it was drawn with (none in the
+/// first round).
+#[derive(Clone)]
+struct Round {
+    cands: Vec<(Candidate, BevFrame)>,
+    chosen: usize,
+    peaks: Vec<f64>,
+    placed: Vec<validate::Placement>,
+    origin: crate::geo::LatLon,
+    north_up: Option<(Bev, f64)>,
 }
 
 /// The mean of the registered cameras' optical-axis intersections with the ground plane.

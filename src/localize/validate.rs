@@ -49,14 +49,13 @@ pub fn feature(peaks: &[f64]) -> Vec<f64> {
 /// are one answer, so the softmax mass they split between them is pooled.
 pub fn pooled(scores: &[f64], p: &[Placement], tol_m: f64) -> Vec<f64> {
     (0..scores.len())
-        .map(|i| {
-            scores[i]
-                + (0..scores.len())
-                    .filter(|&j| j != i && agree(&p[i], &p[j], tol_m))
-                    .map(|j| scores[j])
-                    .sum::<f64>()
-        })
+        .map(|i| scores[i] + agreeing(i, p, tol_m).map(|j| scores[j]).sum::<f64>())
         .collect()
+}
+
+/// The other placements that agree with placement `i` ([`agree`]).
+pub fn agreeing(i: usize, p: &[Placement], tol_m: f64) -> impl Iterator<Item = usize> + '_ {
+    (0..p.len()).filter(move |&j| j != i && agree(&p[i], &p[j], tol_m))
 }
 
 /// A candidate's verdict on where the BEV is: its centre in metres east/north of a common
