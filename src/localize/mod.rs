@@ -280,11 +280,9 @@ pub fn localize(
 
     let mut round = 0;
     let mut north_up: Option<(Bev, f64)> = None;
-    // The last round, kept in case the next one aligns nothing.
+    // The last round: a refinement round aligns its candidates again, starting from where they
+    // were, and keeps it if it aligns nothing itself.
     let mut previous: Option<Round> = None;
-    // The last round's aligned candidates (tile, alignment, BEV frame), which a refinement
-    // round aligns again starting from where they were.
-    let mut kept: Vec<(usize, Alignment, BevFrame)> = Vec::new();
     loop {
         let ranking = evidence::rank(&best.iter().map(|b| b.0).collect::<Vec<_>>());
         let top: Vec<usize> = ranking.iter().take(o.top_k).map(|r| r.0).collect();
@@ -300,7 +298,8 @@ pub fn localize(
         let jobs: Vec<(usize, f64)> = match &north_up {
             Some(n) => {
                 let mut tiles = top.clone();
-                tiles.extend(kept.iter().map(|c| c.0).filter(|i| !top.contains(i)));
+                let last = previous.iter().flat_map(|p| &p.cands).map(|c| c.0.tile);
+                tiles.extend(last.filter(|i| !top.contains(i)));
                 tiles.into_iter().map(|i| (i, n.1)).collect()
             }
             None => {
@@ -317,7 +316,11 @@ pub fn localize(
         let towards = north_up.as_ref().map_or(forward, |n| n.0.frame.north);
         let aligned: Vec<(Candidate, BevFrame)> = crate::par::map(jobs.len(), |k| {
             let (i, m) = jobs[k];
-            let earlier = kept.iter().find(|c| c.0 == i).map(|c| (&c.1, &c.2));
+            let earlier = previous
+                .iter()
+                .flat_map(|p| &p.cands)
+                .find(|c| c.0.tile == i)
+                .and_then(|(c, f)| Some((c.alignment?, *f)));
             align_candidate(
                 &rec.points,
                 &plane,
@@ -427,10 +430,13 @@ pub fn localize(
             placed: mut placements,
             origin,
             north_up: this_bev,
-        } = this.clone();
+        } = if last {
+            this
+        } else {
+            previous.insert(this).clone()
+        };
         north_up = this_bev;
         if !last {
-            previous = Some(this);
             // Refine: the chosen alignment fixes heading and scale; redraw the BEV north-up at
             // the tile's resolution and retrieve again with that scale.
             let (c, f) = &cands[ci];
@@ -450,10 +456,6 @@ pub fn localize(
             for (i, d) in descriptors.iter().enumerate() {
                 best[i] = (matcher::similarity(&q, d), m);
             }
-            kept = cands
-                .iter()
-                .filter_map(|(c, f)| Some((c.tile, c.alignment?, *f)))
-                .collect();
             north_up = Some((nb, m));
             round += 1;
             continue;
@@ -830,7 +832,8 @@ fn first_round_jobs(
 /// Draws the BEV for one candidate under the metres-per-unit hypothesis `m` (at the tile pixels
 /// per BEV cell that the first BEV's `cell` gives, two tile sides across), upsamples it to the
 /// matcher's working resolution and aligns it with the tile shrunk as much; the alignment is
-/// in full tile pixels.
+/// in full tile pixels. An `earlier` alignment of the tile (with the frame of its BEV) starts
+/// the matcher from there as well.
 #[allow(clippy::too_many_arguments)]
 fn align_candidate(
     points: &[crate::reconstruct::Point],
@@ -843,7 +846,7 @@ fn align_candidate(
     cell: f64,
     retrieval: f32,
     fallback: &BevFrame,
-    earlier: Option<(&Alignment, &BevFrame)>,
+    earlier: Option<(Alignment, BevFrame)>,
 ) -> (Candidate, BevFrame) {
     let g = &tile.geo;
     // The points set the BEV's resolution (k tile pixels a cell); the matcher works on a tile
@@ -868,7 +871,7 @@ fn align_candidate(
             let f = f64::from(g.width) / f64::from(small.width());
             // An earlier alignment, carried into this BEV's pixels and the shrunk tile's.
             let hint = earlier.map(|(a, from)| {
-                let s = carry(a, from, &frame);
+                let s = carry(&a, &from, &frame);
                 Similarity2 {
                     scale: s.scale / f,
                     t: s.t.map(|v| v / f),
