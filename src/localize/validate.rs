@@ -81,9 +81,9 @@ fn agree(a: &Placement, b: &Placement, tol_m: f64) -> bool {
 pub fn support(p: &[Placement], group: &[usize], tol_m: f64) -> Vec<usize> {
     (0..p.len())
         .map(|i| {
-            let mut others: Vec<usize> = (0..p.len())
-                .filter(|&j| group[j] != group[i] && agree(&p[i], &p[j], tol_m))
+            let mut others: Vec<usize> = agreeing(i, p, tol_m)
                 .map(|j| group[j])
+                .filter(|&g| g != group[i])
                 .collect();
             others.sort_unstable();
             others.dedup();
