@@ -94,8 +94,9 @@ pub struct Variant {
     pub options: LocalizeOptions,
 }
 
-/// The default method, or the ablation: 0–3 refinement iterations, then no / geometric /
-/// feature validation (each with the base options' refinement rounds).
+/// The default method, or the ablation: 0–3 refinement iterations; the validation's choice
+/// unconfirmed under no / geometric / feature / both scores; the BEV from every point (each with
+/// the base options' refinement rounds).
 pub fn variants(ablation: bool, base: &LocalizeOptions) -> Vec<Variant> {
     let v = |name: String, f: &dyn Fn(&mut LocalizeOptions)| {
         let mut options = base.clone();
@@ -108,11 +109,19 @@ pub fn variants(ablation: bool, base: &LocalizeOptions) -> Vec<Variant> {
     let mut out: Vec<Variant> = (0..=3)
         .map(|r| v(format!("refine {r}"), &|o| o.refine = r))
         .collect();
-    for val in [Validation::None, Validation::Geometric, Validation::Feature] {
+    // The validation alone picks the answer in these rows: none, each score, then both.
+    for val in [
+        Validation::None,
+        Validation::Geometric,
+        Validation::Feature,
+        Validation::Both,
+    ] {
         out.push(v(format!("validation {val:?}").to_lowercase(), &|o| {
-            o.validation = val
+            o.validation = val;
+            o.contenders = 1;
         }));
     }
+    out.push(v("every point".into(), &|o| o.near_heights = f64::INFINITY));
     out
 }
 

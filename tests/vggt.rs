@@ -446,8 +446,7 @@ fn vggt_evidence_ranks_the_bev_crop_first_and_validates_with_satwise_terms() {
         clip,
         crop,
     } = vggt_fixture::evidence_case(&o);
-    let ev = pollster::block_on(vggt::evidence(&engine, &clip, &rec, &gw, &tiles, &o))
-        .expect("evidence");
+    let ev = pollster::block_on(vggt::evidence(&engine, &clip, &gw, &tiles, &o)).expect("evidence");
     assert_eq!(ev.retrieval.len(), 5);
     let ranking = uavloc::localize::evidence::rank(&ev.retrieval);
     assert_eq!(ranking[0].0, crop, "{:?}", ev.retrieval);
@@ -459,7 +458,7 @@ fn vggt_evidence_ranks_the_bev_crop_first_and_validates_with_satwise_terms() {
         order
     );
     for c in &ev.candidates {
-        assert!((0.0..=rec.points.len() as f64).contains(&c.valid), "{c:?}");
+        assert!((0.0..=gw.points.len() as f64).contains(&c.valid), "{c:?}");
         assert!(c.distance.is_finite() && c.distance >= 0.0, "{c:?}");
         assert!((-1.0..=1.0).contains(&c.similarity), "{c:?}");
     }

@@ -222,10 +222,9 @@ async fn vggt_evidence_runs_on_webgpu() {
     let o = LocalizeOptions::default();
     let case = vggt_fixture::evidence_case(&o);
     let t = web_time::Instant::now();
-    let ev =
-        uavloc::localize::vggt::evidence(&engine, &case.clip, &case.rec, &case.gw, &case.tiles, &o)
-            .await
-            .expect("evidence");
+    let ev = uavloc::localize::vggt::evidence(&engine, &case.clip, &case.gw, &case.tiles, &o)
+        .await
+        .expect("evidence");
     log(&format!(
         "VGGT evidence on WebGPU: {:.1} s, retrieval {:?}",
         t.elapsed().as_secs_f64(),
@@ -237,7 +236,7 @@ async fn vggt_evidence_runs_on_webgpu() {
     assert_eq!(ev.candidates.len(), case.tiles.len());
     for c in &ev.candidates {
         assert!(
-            (0.0..=case.rec.points.len() as f64).contains(&c.valid),
+            (0.0..=case.gw.points.len() as f64).contains(&c.valid),
             "{c:?}"
         );
         assert!(

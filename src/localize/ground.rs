@@ -1,6 +1,7 @@
 //! The ground plane: RANSAC over the reconstruction's points with an inlier threshold relative
 //! to the scene's spread, refined by least squares, oriented towards the cameras.
 
+use crate::reconstruct::Point;
 use nalgebra::{Matrix3, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -30,6 +31,20 @@ pub struct GroundFit {
 /// Planes must hold at least this share of the points to be called the ground (flyovers that
 /// see many facades hold 12–15 %).
 pub const MIN_INLIER_SHARE: f64 = 0.10;
+
+/// The points within `radius` (along the plane) of some camera's nadir.
+pub fn near(points: &[Point], cameras: &[Vector3<f64>], plane: &Plane, radius: f64) -> Vec<Point> {
+    let on_plane = |x: &Vector3<f64>| x - plane.normal * plane.height(x);
+    let nadirs: Vec<Vector3<f64>> = cameras.iter().map(on_plane).collect();
+    points
+        .iter()
+        .filter(|p| {
+            let g = on_plane(&p.xyz);
+            nadirs.iter().any(|n| (g - n).norm() <= radius)
+        })
+        .copied()
+        .collect()
+}
 
 /// Fits the ground plane to `points` (local units) seen from camera centres `cameras`.
 pub fn fit(
@@ -126,4 +141,37 @@ fn least_squares(pts: &[&Vector3<f64>]) -> Option<(Vector3<f64>, Vector3<f64>)> 
     let eig = cov.symmetric_eigen();
     let k = eig.eigenvalues.imin();
     Some((eig.eigenvectors.column(k).into_owned(), c))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn near_keeps_the_points_within_the_radius_of_a_nadir_along_the_plane() {
+        let plane = Plane {
+            normal: Vector3::z(),
+            d: 0.0,
+        };
+        let at = |x: f64, y: f64, z: f64| Point {
+            xyz: Vector3::new(x, y, z),
+            rgb: [0; 3],
+            confidence: 1.0,
+            frame: 0,
+        };
+        // Cameras 10 up at x = 0 and x = 20; heights do not count, only the distance along the
+        // plane.
+        let cams = [Vector3::new(0.0, 0.0, 10.0), Vector3::new(20.0, 0.0, 10.0)];
+        let pts = [
+            at(0.0, 24.0, 0.0),
+            at(30.0, 0.0, 50.0),
+            at(-26.0, 0.0, 0.0),
+            at(10.0, 30.0, 0.0),
+        ];
+        let kept: Vec<[f64; 2]> = near(&pts, &cams, &plane, 25.0)
+            .iter()
+            .map(|p| [p.xyz.x, p.xyz.y])
+            .collect();
+        assert_eq!(kept, vec![[0.0, 24.0], [30.0, 0.0]]);
+    }
 }

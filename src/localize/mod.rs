@@ -4,6 +4,7 @@
 
 pub mod absolute;
 pub mod bev;
+pub mod confirm;
 pub mod evidence;
 pub mod ground;
 pub mod matcher;
@@ -12,9 +13,10 @@ pub mod validate;
 pub mod vggt;
 
 use crate::metrics::median;
-use crate::reconstruct::Reconstruction;
+use crate::reconstruct::{Point, Reconstruction};
 use absolute::{AbsolutePose, Similarity2, TileGeo, locate};
 use bev::{Bev, BevFrame, rasterise};
+use confirm::Check;
 pub use evidence::{CandidateEvidence, Evidence};
 use image::RgbImage;
 use matcher::{Alignment, Raster};
@@ -28,12 +30,6 @@ pub struct GalleryTile {
     pub geo: TileGeo,
 }
 
-/// Alignment correlations (masked NCC of gradients) mapped to 0 and to 1 in the confidence.
-/// Observed on the standard suite: right placements 0.36–0.70, wrong ones 0.17–0.56, so the
-/// correlation only grades a placement that other evidence supports (README, "Confidence").
-const PEAK_UNSURE: f64 = 0.30;
-const PEAK_SURE: f64 = 0.55;
-
 /// Options of the localizer; the defaults are the method's.
 #[derive(Debug, Clone)]
 pub struct LocalizeOptions {
@@ -45,6 +41,12 @@ pub struct LocalizeOptions {
     pub altitudes_m: Vec<f64>,
     /// Largest BEV side in pixels.
     pub max_bev_px: u32,
+    /// The BEV holds the points within this many camera heights of some camera's nadir
+    /// (infinite: every point).
+    pub near_heights: f64,
+    /// Places (best-scored first) whose confirmation is weighed before the answer is chosen
+    /// (1: the validation's choice alone).
+    pub contenders: usize,
     pub seed: u64,
 }
 
@@ -56,6 +58,8 @@ impl Default for LocalizeOptions {
             validation: Validation::Both,
             altitudes_m: (0..7).map(|k| 50.0 * 2f64.sqrt().powi(k)).collect(),
             max_bev_px: 1024,
+            near_heights: 2.5,
+            contenders: 3,
             seed: 11,
         }
     }
@@ -85,8 +89,7 @@ pub struct Localization {
     /// Per frame of the reconstruction.
     pub frames: Vec<Option<AbsolutePose>>,
     /// In [0, 1]: the agreement of independent placements (0.5 when unknown) times
-    /// `0.5 + 0.5 · strength`, the chosen alignment's correlation between `PEAK_UNSURE` and
-    /// `PEAK_SURE`.
+    /// `0.5 + 0.5 · strength` ([`confirm::confidence`]).
     pub confidence: f64,
     /// Where the clip looks on average: the optical axes' mean ground intersection.
     pub look_point: Option<crate::geo::LatLon>,
@@ -111,6 +114,8 @@ fn now() -> web_time::Instant {
 pub struct Groundwork {
     pub plane: ground::Plane,
     pub height: f64,
+    /// The points the BEVs are drawn from: those over the ground near the cameras.
+    pub points: Vec<Point>,
     pub centroid: Vector3<f64>,
     pub forward: Vector3<f64>,
     /// Local units per BEV cell.
@@ -146,6 +151,19 @@ pub fn groundwork(rec: &Reconstruction, o: &LocalizeOptions) -> Result<Groundwor
     let plane = ground::fit(&pts, &cams, o.seed)?.plane;
     let mut heights: Vec<f64> = cams.iter().map(|c| plane.height(c)).collect();
     let height = median(&mut heights);
+    // Far terrain is left out: an oblique view's ground resolution falls as 1 + (d / h)², so
+    // 2.5 camera heights from the track a pixel covers 7× the ground it covers below the camera,
+    // and past that the sparse far terrain (often beyond the mapped area) fills the BEV.
+    let points = ground::near(&rec.points, &cams, &plane, o.near_heights * height);
+    if points.len() < 100 {
+        return Err(format!(
+            "only {} of {} points lie within {} camera heights of the cameras' ground track: no BEV",
+            points.len(),
+            rec.points.len(),
+            o.near_heights
+        ));
+    }
+    let pts: Vec<Vector3<f64>> = points.iter().map(|p| p.xyz).collect();
     timings.push(("ground", t0.elapsed().as_secs_f64() * 1e3));
     t0 = now();
 
@@ -160,7 +178,7 @@ pub fn groundwork(rec: &Reconstruction, o: &LocalizeOptions) -> Result<Groundwor
     let side = ((2.0 * half / cell).ceil() as u32).clamp(16, o.max_bev_px);
     let frame = BevFrame::new(&plane, &centroid, &forward, cell, side, side)
         .ok_or("degenerate BEV frame")?;
-    let bev = rasterise(&rec.points, &frame);
+    let bev = rasterise(&points, &frame);
     if bev.valid_share() < 0.05 {
         return Err(format!(
             "the BEV is almost empty ({:.1} % of {side}×{side} cells seen)",
@@ -177,6 +195,7 @@ pub fn groundwork(rec: &Reconstruction, o: &LocalizeOptions) -> Result<Groundwor
     Ok(Groundwork {
         plane,
         height,
+        points,
         centroid,
         forward,
         cell,
@@ -210,6 +229,7 @@ pub fn localize(
     let Groundwork {
         plane,
         height: h,
+        points,
         centroid,
         forward,
         cell,
@@ -278,6 +298,16 @@ pub fn localize(
     }
     lap("retrieval", &mut t0);
 
+    // The points of the first and of the second half of the clip, for the confirmation.
+    let split = reg[reg.len() / 2];
+    let halves: [Vec<Point>; 2] = [
+        points.iter().filter(|p| p.frame < split).copied().collect(),
+        points
+            .iter()
+            .filter(|p| p.frame >= split)
+            .copied()
+            .collect(),
+    ];
     let mut round = 0;
     let mut north_up: Option<(Bev, f64)> = None;
     // The last round: a refinement round aligns its candidates again, starting from where they
@@ -322,16 +352,7 @@ pub fn localize(
                 .find(|c| c.0.tile == i)
                 .and_then(|(c, f)| Some((c.alignment?, *f)));
             align_candidate(
-                &rec.points,
-                &plane,
-                &centroid,
-                &towards,
-                i,
-                &tiles[i],
-                m,
-                cell,
-                best[i].0,
-                &frame,
+                &points, &plane, &centroid, &towards, i, &tiles[i], m, cell, best[i].0, &frame,
                 earlier,
             )
         });
@@ -401,17 +422,37 @@ pub fn localize(
             },
             &mut t0,
         );
+        // The round's answer (which a refinement starts from) is its best-confirmed place.
+        let confirmed = chosen.map(|ci| {
+            let taken: Vec<usize> = cands.iter().map(|c| c.0.tile).collect();
+            confirm::confirm(
+                &taken,
+                &cands.iter().map(|c| c.0.score).collect::<Vec<_>>(),
+                &peaks,
+                &placed,
+                ci,
+                agreement_tol_m(&tiles[cands[ci].0.tile].geo),
+                o.contenders,
+                |place| covering(tiles, g0.center, place, &taken, 3),
+                |k, check| {
+                    let (i, pts) = match check {
+                        Check::Half { tile, half } => (tile, &halves[half][..]),
+                        Check::Cover { tile } => (tile, &points[..]),
+                    };
+                    let m = cands[k].0.meters_per_unit;
+                    let (c2, f2) = align_candidate(
+                        pts, &plane, &centroid, &towards, i, &tiles[i], m, cell, best[i].0, &frame,
+                        None,
+                    );
+                    placement(&c2, &f2, tiles, g0.center)
+                },
+            )
+        });
+        lap("confirmation", &mut t0);
         // A refinement round that aligns nothing keeps the round before it.
-        let (this, last) = match (chosen, previous.take()) {
-            (Some(chosen), _) => {
-                let this = Round {
-                    cands,
-                    chosen,
-                    peaks,
-                    placed,
-                    origin: g0.center,
-                    north_up: north_up.clone(),
-                };
+        let (this, last) = match (confirmed, previous.take()) {
+            (Some(confirmed), _) => {
+                let this = Round { cands, confirmed };
                 (this, round >= o.refine)
             }
             (None, Some(p)) => {
@@ -423,19 +464,17 @@ pub fn localize(
             }
             (None, None) => return Err("no candidate tile could be aligned with the BEV".into()),
         };
-        let Round {
-            cands,
-            chosen: ci,
-            peaks,
-            placed: mut placements,
-            origin,
-            north_up: this_bev,
-        } = if last {
+        let Round { cands, confirmed } = if last {
             this
         } else {
             previous.insert(this).clone()
         };
-        north_up = this_bev;
+        let confirm::Confirmed {
+            chosen: ci,
+            agreement,
+            peak,
+            confidence,
+        } = confirmed;
         if !last {
             // Refine: the chosen alignment fixes heading and scale; redraw the BEV north-up at
             // the tile's resolution and retrieve again with that scale.
@@ -449,7 +488,7 @@ pub fn localize(
             let ncell = f64::from(k) * g.meters_per_pixel / m;
             let nf = BevFrame::new(&plane, &centroid, &north, ncell, nside, nside)
                 .ok_or("degenerate refined BEV")?;
-            let nb = rasterise(&rec.points, &nf);
+            let nb = rasterise(&points, &nf);
             let r = raster_of(&nb);
             let c2 = [f64::from(nside) / 2.0; 2];
             let q = matcher::query_descriptors(&r, c2, f64::from(g.width / k));
@@ -473,64 +512,6 @@ pub fn localize(
             let (e, n) = g.east_north(a.apply([x, y]));
             crate::geo::from_east_north(g.center, e, n)
         });
-        // The answer is a place: its strength is the best correlation of the candidates that
-        // put the BEV there.
-        let peak = validate::agreeing(ci, &placements, agreement_tol_m(&g))
-            .map(|k| peaks[k])
-            .fold(peaks[ci], f64::max);
-        // Confirmation: also align the (up to 3) other gallery tiles that cover the chosen place.
-        if let Some(p) = placements.get(ci).copied() {
-            let taken: Vec<usize> = cands.iter().map(|c| c.0.tile).collect();
-            let towards = north_up.as_ref().map_or(forward, |n| n.0.frame.north);
-            let m = c.meters_per_unit;
-            // Two more checks that need no overlap: the points of the first and of the second
-            // half of the clip, each aligned with the chosen tile on its own.
-            let split = reg[reg.len() / 2];
-            let halves: [Vec<crate::reconstruct::Point>; 2] = [
-                rec.points
-                    .iter()
-                    .filter(|p| p.frame < split)
-                    .copied()
-                    .collect(),
-                rec.points
-                    .iter()
-                    .filter(|p| p.frame >= split)
-                    .copied()
-                    .collect(),
-            ];
-            let mut jobs: Vec<(usize, Option<usize>)> = vec![(c.tile, Some(0)), (c.tile, Some(1))];
-            jobs.extend(
-                covering(tiles, origin, p.east_north, &taken, 3)
-                    .into_iter()
-                    .map(|i| (i, None)),
-            );
-            let more = crate::par::map(jobs.len(), |k| {
-                let (i, half) = jobs[k];
-                let pts = half.map_or(&rec.points[..], |h| &halves[h][..]);
-                let (c2, f2) = align_candidate(
-                    pts, &plane, &centroid, &towards, i, &tiles[i], m, cell, best[i].0, &frame,
-                    None,
-                );
-                let mut v = placement(&c2, &f2, tiles, origin);
-                if half.is_some() {
-                    // A half judges the chosen placement wherever it fell on the tile.
-                    v.footprint = [
-                        f64::NEG_INFINITY,
-                        f64::NEG_INFINITY,
-                        f64::INFINITY,
-                        f64::INFINITY,
-                    ];
-                }
-                v
-            });
-            placements.extend(more);
-        }
-        let agreement = validate::consensus(ci, &placements, agreement_tol_m(&g));
-        // Absolute evidence only (the softmax is relative to whatever else was retrieved): how
-        // well the chosen tile correlates, and whether the other tiles covering that point put
-        // the BEV in the same place.
-        let strength = ((peak - PEAK_UNSURE) / (PEAK_SURE - PEAK_UNSURE)).clamp(0.0, 1.0);
-        let confidence = agreement.unwrap_or(0.5) * (0.5 + 0.5 * strength);
         if confidence < 0.3 {
             warnings.push(format!(
                 "low confidence {confidence:.2}: the chosen place (tile {}) correlates at {peak:.2} at best and {}; the site may not be in the gallery",
@@ -541,7 +522,7 @@ pub fn localize(
                 ))
             ));
         }
-        let bev = rasterise(&rec.points, f);
+        let bev = rasterise(&points, f);
         let bev_to_tile = Some(a);
         let chosen_k = Some(ci);
         let candidates = cands.into_iter().map(|c| c.0).collect();
@@ -563,17 +544,11 @@ pub fn localize(
     }
 }
 
-/// One round's validated candidates, the chosen one, their correlations and placements (metres
-/// east/north of `origin`), and the north-up BEV and scale it was drawn with (none in the
-/// first round).
+/// One round's validated candidates and its confirmed answer.
 #[derive(Clone)]
 struct Round {
     cands: Vec<(Candidate, BevFrame)>,
-    chosen: usize,
-    peaks: Vec<f64>,
-    placed: Vec<validate::Placement>,
-    origin: crate::geo::LatLon,
-    north_up: Option<(Bev, f64)>,
+    confirmed: confirm::Confirmed,
 }
 
 /// The mean of the registered cameras' optical-axis intersections with the ground plane.

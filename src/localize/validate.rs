@@ -58,6 +58,29 @@ pub fn agreeing(i: usize, p: &[Placement], tol_m: f64) -> impl Iterator<Item = u
     (0..p.len()).filter(move |&j| j != i && agree(&p[i], &p[j], tol_m))
 }
 
+/// Up to `n` candidates whose places are weighed: `chosen` first, then the others by `scores`,
+/// each aligned and not agreeing with one before it.
+pub fn contenders(
+    scores: &[f64],
+    p: &[Placement],
+    chosen: usize,
+    tol_m: f64,
+    n: usize,
+) -> Vec<usize> {
+    let mut order: Vec<usize> = (0..scores.len()).filter(|&k| k != chosen).collect();
+    order.sort_by(|&a, &b| scores[b].total_cmp(&scores[a]));
+    let mut out = vec![chosen];
+    for k in order {
+        if out.len() >= n {
+            break;
+        }
+        if p[k].theta.is_finite() && !out.iter().any(|&j| agree(&p[j], &p[k], tol_m)) {
+            out.push(k);
+        }
+    }
+    out
+}
+
 /// A candidate's verdict on where the BEV is: its centre in metres east/north of a common
 /// origin and its rotation (NaN when it could not be aligned), and the candidate tile's
 /// footprint (west, south, east, north, metres).
@@ -169,6 +192,21 @@ mod tests {
         let p = [at(0.0), at(3.0), at(90.0), at(f64::NAN)];
         let pooled = pooled(&[0.3, 0.3, 0.35, 0.05], &p, 5.0);
         assert_eq!(pooled, vec![0.6, 0.6, 0.35, 0.05]);
+    }
+
+    #[test]
+    fn contenders_are_distinct_aligned_places_best_scored_first() {
+        let at = |x: f64| Placement {
+            east_north: [x, 0.0],
+            theta: if x.is_nan() { f64::NAN } else { 0.5 },
+            footprint: [0.0; 4],
+        };
+        // 1 agrees with the chosen 0, 3 is not aligned, 2 agrees with the better-scored 4.
+        let p = [at(0.0), at(2.0), at(50.0), at(f64::NAN), at(51.0), at(90.0)];
+        let scores = [0.9, 0.8, 0.5, 0.7, 0.6, 0.1];
+        assert_eq!(contenders(&scores, &p, 0, 5.0, 3), vec![0, 4, 5]);
+        assert_eq!(contenders(&scores, &p, 0, 5.0, 2), vec![0, 4]);
+        assert_eq!(contenders(&scores, &p, 5, 5.0, 2), vec![5, 0]);
     }
 
     #[test]

@@ -8,8 +8,8 @@
 
 use super::evidence::rank;
 use super::{CandidateEvidence, Evidence, GalleryTile, Groundwork, LocalizeOptions};
+use crate::reconstruct::Clip;
 use crate::reconstruct::vggt::{VggtEngine, values};
-use crate::reconstruct::{Clip, Reconstruction};
 use burn::tensor::Tensor;
 use image::RgbImage;
 use image::imageops::{FilterType, resize, rotate90, rotate180, rotate270};
@@ -21,12 +21,11 @@ const GEM_EPS: f32 = 1e-6;
 /// Images per DINOv2 batch.
 const BATCH: usize = 8;
 
-/// The evidence of `engine` for `clip` (reconstructed as `rec`, its ground and first BEV in
-/// `gw`) against `tiles`.
+/// The evidence of `engine` for `clip` (its reconstruction's ground and first BEV in `gw`)
+/// against `tiles`.
 pub async fn evidence(
     engine: &VggtEngine,
     clip: &Clip,
-    rec: &Reconstruction,
     gw: &Groundwork,
     tiles: &[GalleryTile],
     o: &LocalizeOptions,
@@ -80,7 +79,6 @@ pub async fn evidence(
         .enumerate()
         .map(|(j, &tile)| {
             let (valid, distance) = view(
-                rec,
                 gw,
                 &extr[12 * j..12 * j + 12],
                 &intr[9 * j..9 * j + 9],
@@ -125,14 +123,14 @@ async fn descriptors(engine: &VggtEngine, images: &[RgbImage]) -> Result<Vec<Vec
 }
 
 /// What a candidate camera (camera-from-world rows `e`, intrinsics `k` for `side`² pixels)
-/// sees of the reconstruction: the points in front of it inside its image, and its centre's
+/// sees of the BEV's points: those in front of it inside its image, and its centre's
 /// distance from the points' centroid along the ground.
-fn view(rec: &Reconstruction, gw: &Groundwork, e: &[f32], k: &[f32], side: u32) -> (f64, f64) {
+fn view(gw: &Groundwork, e: &[f32], k: &[f32], side: u32) -> (f64, f64) {
     let r = Matrix3::from_fn(|a, b| f64::from(e[4 * a + b]));
     let t = Vector3::new(f64::from(e[3]), f64::from(e[7]), f64::from(e[11]));
     let [fx, fy, cx, cy] = [k[0], k[4], k[2], k[5]].map(f64::from);
     let w = f64::from(side);
-    let seen = rec
+    let seen = gw
         .points
         .iter()
         .filter(|p| {
