@@ -1,6 +1,7 @@
 //! Stages 2–5: ground plane and BEV ([`ground`], [`bev`]), retrieval of the top-K tiles by GeM
-//! descriptors ([`matcher`]), alignment of each candidate and validation ([`validate`]), BEV
-//! refinement, and each frame's absolute pose ([`absolute`]).
+//! descriptors ([`matcher`]), alignment of each candidate, validation ([`validate`]) and the
+//! confirmation of the best places ([`confirm`]), BEV refinement, and each frame's absolute pose
+//! ([`absolute`]).
 
 pub mod absolute;
 pub mod bev;
@@ -320,6 +321,8 @@ pub fn localize(
             "alignment",
             0.4 + 0.5 * round as f64 / (o.refine + 1) as f64,
         ))?;
+        // The last round's candidates, each with the BEV frame it was aligned in.
+        let earlier: &[(Candidate, BevFrame)] = previous.as_ref().map_or(&[], |p| &p.cands);
         // (tile, metres per unit) pairs to align. The altitude is one unknown for the whole
         // clip, so in the first round each altitude hypothesis also brings its own best tiles,
         // at the scale its retrieval implies; an engine's ranking brings its top K alone, each
@@ -328,7 +331,7 @@ pub fn localize(
         let jobs: Vec<(usize, f64)> = match &north_up {
             Some(n) => {
                 let mut tiles = top.clone();
-                let last = previous.iter().flat_map(|p| &p.cands).map(|c| c.0.tile);
+                let last = earlier.iter().map(|c| c.0.tile);
                 tiles.extend(last.filter(|i| !top.contains(i)));
                 tiles.into_iter().map(|i| (i, n.1)).collect()
             }
@@ -346,14 +349,13 @@ pub fn localize(
         let towards = north_up.as_ref().map_or(forward, |n| n.0.frame.north);
         let aligned: Vec<(Candidate, BevFrame)> = crate::par::map(jobs.len(), |k| {
             let (i, m) = jobs[k];
-            let earlier = previous
+            let from = earlier
                 .iter()
-                .flat_map(|p| &p.cands)
                 .find(|c| c.0.tile == i)
                 .and_then(|(c, f)| Some((c.alignment?, *f)));
             align_candidate(
                 &points, &plane, &centroid, &towards, i, &tiles[i], m, cell, best[i].0, &frame,
-                earlier,
+                from,
             )
         });
         let mut cands = agreeing_hypotheses(aligned, tiles, o.top_k);
