@@ -113,9 +113,9 @@ mod tests {
 
     #[test]
     fn the_best_confirmed_place_wins_and_the_validation_keeps_a_tie() {
-        // Candidate 0 (the validation's choice) at 0 m, candidate 1 at 100 m; no other tile
-        // covers either place, and each half's verdict is where `halves` puts it.
-        let run = |halves: [[f64; 2]; 2]| {
+        // Candidate 0 (the validation's choice) at 0 m, candidate 1 at 100 m; no other gallery
+        // tile covers either place, and each half's verdict is where `halves` puts it.
+        let run = |n: usize, halves: [[f64; 2]; 2]| {
             confirm(
                 &[10, 11],
                 &[0.9, 0.5],
@@ -123,7 +123,7 @@ mod tests {
                 &[at(0.0), at(100.0)],
                 0,
                 5.0,
-                3,
+                n,
                 |_| Vec::new(),
                 |k, check| match check {
                     Check::Half { half, .. } => at(halves[k][half]),
@@ -132,27 +132,17 @@ mod tests {
             )
         };
         // Only the second place's halves agree with it.
-        let c = run([[40.0, -60.0], [101.0, 99.0]]);
+        let c = run(3, [[40.0, -60.0], [101.0, 99.0]]);
         assert_eq!(c.chosen, 1);
         // Each candidate's footprint covers the other's place, so candidate 0 is the one verdict
         // against besides its two halves: 2 of 3 agree.
         assert_eq!(c.agreement, Some(2.0 / 3.0));
         assert!((c.confidence - 2.0 / 3.0 * (0.5 + 0.5 * 0.4)).abs() < 1e-12);
         // Both confirmed alike (and correlating alike): the validation's choice stays.
-        let c = run([[1.0, -1.0], [101.0, 99.0]]);
+        let c = run(3, [[1.0, -1.0], [101.0, 99.0]]);
         assert_eq!(c.chosen, 0);
         // One contender: the validation's choice, however it is confirmed.
-        let one = confirm(
-            &[10, 11],
-            &[0.9, 0.5],
-            &[0.5, 0.4],
-            &[at(0.0), at(100.0)],
-            0,
-            5.0,
-            1,
-            |_| Vec::new(),
-            |_, _| at(100.0),
-        );
+        let one = run(1, [[40.0, -60.0], [101.0, 99.0]]);
         assert_eq!((one.chosen, one.agreement), (0, Some(0.0)));
     }
 
