@@ -29,6 +29,7 @@ pub mod serve;
 pub mod sheet;
 pub mod synth;
 pub mod vggt;
+pub mod xfeat;
 
 #[cfg(not(target_arch = "wasm32"))]
 pub mod cli;
