@@ -40,7 +40,10 @@ fn weights(test: &str) -> Option<(Vec<u8>, String)> {
     match std::fs::read(&path) {
         Ok(b) => Some((b, path.display().to_string())),
         Err(e) => {
-            let msg = format!("XFeat weights {} not readable ({e}): {WEIGHTS_HINT}", path.display());
+            let msg = format!(
+                "XFeat weights {} not readable ({e}): {WEIGHTS_HINT}",
+                path.display()
+            );
             if std::env::var("UAVLOC_REQUIRE_MODELS").as_deref() == Ok("1") {
                 panic!("UAVLOC_REQUIRE_MODELS=1: {msg}");
             }
@@ -58,7 +61,9 @@ fn model(test: &str) -> Option<XFeat> {
 }
 
 fn f32s(st: &SafeTensors, key: &str) -> (Vec<usize>, Vec<f32>) {
-    let v = st.tensor(key).unwrap_or_else(|_| panic!("fixture key {key}"));
+    let v = st
+        .tensor(key)
+        .unwrap_or_else(|_| panic!("fixture key {key}"));
     assert_eq!(v.dtype(), Dtype::F32, "{key}");
     let data = v
         .data()
@@ -82,7 +87,11 @@ fn check_dense<const D: usize>(st: &SafeTensors, key: &str, got: Tensor<D>) -> f
     let (shape, want) = f32s(st, key);
     assert_eq!(got.dims().to_vec(), shape, "{key} shape");
     let got = got.try_into_vec_as::<f32>().expect("readback");
-    let err = got.iter().zip(&want).map(|(a, b)| (a - b).abs()).fold(0f32, f32::max);
+    let err = got
+        .iter()
+        .zip(&want)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0f32, f32::max);
     let scale = want.iter().map(|v| v.abs()).fold(0f32, f32::max);
     let tol = DENSE_REL_TOL * scale.max(1.0);
     println!("{key:<24} max|err| = {err:.3e}  (tol {tol:.1e}, max|ref| {scale:.3e})");
@@ -178,7 +187,13 @@ fn keypoints_scores_and_descriptors_match_pytorch() {
         ..DetectOptions::default()
     };
     let cases = [
-        "cal_a_s", "cal_b_s", "ortho_s", "cal_a_l", "cal_b_l", "ortho_l", "cal_a_rot",
+        "cal_a_s",
+        "cal_b_s",
+        "ortho_s",
+        "cal_a_l",
+        "cal_b_l",
+        "ortho_l",
+        "cal_a_rot",
     ];
     let (mut worst_score, mut worst_desc) = (0f32, 0f32);
     for case in cases {
@@ -188,7 +203,10 @@ fn keypoints_scores_and_descriptors_match_pytorch() {
         assert_eq!(f.len(), 1);
         let f = &f[0];
         assert_eq!(f.image_size, [w, h]);
-        assert!(f.scores.windows(2).all(|s| s[0] >= s[1]), "{case}: scores descend");
+        assert!(
+            f.scores.windows(2).all(|s| s[0] >= s[1]),
+            "{case}: scores descend"
+        );
         let r = compare_sparse(&st, case, f);
         println!(
             "{case:<10} {w}x{h}: reference {} keypoints, burn {}, same position {} \
@@ -196,9 +214,20 @@ fn keypoints_scores_and_descriptors_match_pytorch() {
             r.n_ref, r.n_got, r.matched, r.score_err, r.desc_err
         );
         let need = |n: usize| (n as f64 * MIN_MATCHED).floor() as usize;
-        assert!(r.matched >= need(r.n_ref) && r.matched >= need(r.n_got), "{case}: keypoint sets differ");
-        assert!(r.score_err <= SCORE_TOL, "{case}: score error {}", r.score_err);
-        assert!(r.desc_err <= DESC_TOL, "{case}: descriptor error {}", r.desc_err);
+        assert!(
+            r.matched >= need(r.n_ref) && r.matched >= need(r.n_got),
+            "{case}: keypoint sets differ"
+        );
+        assert!(
+            r.score_err <= SCORE_TOL,
+            "{case}: score error {}",
+            r.score_err
+        );
+        assert!(
+            r.desc_err <= DESC_TOL,
+            "{case}: descriptor error {}",
+            r.desc_err
+        );
         worst_score = worst_score.max(r.score_err);
         worst_desc = worst_desc.max(r.desc_err);
     }
@@ -214,7 +243,12 @@ fn safetensors_file(tensors: &[(&str, Vec<usize>)]) -> Vec<u8> {
     let views: Vec<(String, TensorView)> = tensors
         .iter()
         .zip(&bufs)
-        .map(|((n, s), b)| (n.to_string(), TensorView::new(Dtype::F32, s.clone(), b).unwrap()))
+        .map(|((n, s), b)| {
+            (
+                n.to_string(),
+                TensorView::new(Dtype::F32, s.clone(), b).unwrap(),
+            )
+        })
         .collect();
     safetensors::serialize(views, None).expect("serialize")
 }
@@ -229,8 +263,14 @@ fn bad_weights_name_the_tensor_and_the_file() {
     let e = err(&safetensors_file(&[("skip1.1.weight", vec![24, 1, 1, 1])]));
     let msg = e.to_string();
     assert!(matches!(e, XfeatError::Weights { .. }), "{msg}");
-    assert!(msg.contains("bad.safetensors") && msg.contains("block1.0.layer.0.weight"), "{msg}");
-    let e = err(&safetensors_file(&[("block1.0.layer.0.weight", vec![4, 1, 3, 2])]));
+    assert!(
+        msg.contains("bad.safetensors") && msg.contains("block1.0.layer.0.weight"),
+        "{msg}"
+    );
+    let e = err(&safetensors_file(&[(
+        "block1.0.layer.0.weight",
+        vec![4, 1, 3, 2],
+    )]));
     let msg = e.to_string();
     assert!(
         msg.contains("bad.safetensors")
@@ -240,9 +280,15 @@ fn bad_weights_name_the_tensor_and_the_file() {
     );
     let full = safetensors_file(&[("block1.0.layer.0.weight", vec![4, 1, 3, 3])]);
     let msg = err(&full[..full.len() - 10]).to_string();
-    assert!(msg.contains("bad.safetensors") && msg.contains("truncated"), "{msg}");
+    assert!(
+        msg.contains("bad.safetensors") && msg.contains("truncated"),
+        "{msg}"
+    );
     let msg = err(b"PK\x03\x04 not a zip").to_string();
-    assert!(msg.contains("bad.safetensors") && msg.contains("truncated"), "{msg}");
+    assert!(
+        msg.contains("bad.safetensors") && msg.contains("truncated"),
+        "{msg}"
+    );
     // the real file, truncated
     if let Some((bytes, _)) = weights("bad_weights_name_the_tensor_and_the_file (truncated .pt)") {
         let msg = match XFeat::from_bytes(&bytes[..bytes.len() / 2], "xfeat.pt", &dev) {
@@ -256,7 +302,10 @@ fn bad_weights_name_the_tensor_and_the_file() {
         Ok(_) => panic!("missing file loaded"),
         Err(e) => e.to_string(),
     };
-    assert!(msg.contains("/nonexistent/xfeat.pt") && msg.contains("models.sh"), "{msg}");
+    assert!(
+        msg.contains("/nonexistent/xfeat.pt") && msg.contains("models.sh"),
+        "{msg}"
+    );
 }
 
 #[test]
@@ -271,7 +320,10 @@ fn images_under_32_px_are_a_clear_error() {
     }
     // 32x32 is the smallest that runs
     let f = net
-        .detect_and_compute(Tensor::zeros([1, 3, 32, 32], &dev), &DetectOptions::default())
+        .detect_and_compute(
+            Tensor::zeros([1, 3, 32, 32], &dev),
+            &DetectOptions::default(),
+        )
         .unwrap();
     assert_eq!(f.len(), 1);
 }

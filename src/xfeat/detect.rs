@@ -112,7 +112,11 @@ pub fn select(values: &[f32], g: Geometry, opts: &DetectOptions) -> Vec<Features
     let (n_heat, n_rel) = (hh * ww, h8 * w8);
     let rel_base = g.batch * n_heat;
     let feat_base = rel_base + g.batch * n_rel;
-    assert_eq!(values.len(), feat_base + g.batch * DIM * n_rel, "packed XFeat outputs");
+    assert_eq!(
+        values.len(),
+        feat_base + g.batch * DIM * n_rel,
+        "packed XFeat outputs"
+    );
     // `mkpts * tensor([rw, rh])`: Python floats converted to f32
     let rw = (g.orig_width as f64 / ww as f64) as f32;
     let rh = (g.orig_height as f64 / hh as f64) as f32;
@@ -126,8 +130,8 @@ pub fn select(values: &[f32], g: Geometry, opts: &DetectOptions) -> Vec<Features
                 .into_iter()
                 .map(|(x, y)| {
                     let (gx, gy) = (normgrid(x, ww), normgrid(y, hh));
-                    let s = sample_nearest(heat, hh, ww, gx, gy)
-                        * sample_bilinear(rel, h8, w8, gx, gy);
+                    let s =
+                        sample_nearest(heat, hh, ww, gx, gy) * sample_bilinear(rel, h8, w8, gx, gy);
                     // `scores[torch.all(mkpts == 0, dim=-1)] = -1` (meant for the padding)
                     (x, y, if x == 0 && y == 0 { -1.0 } else { s })
                 })
@@ -166,7 +170,10 @@ pub fn nms(heat: &[f32], h: usize, w: usize, threshold: f32, k: usize) -> Vec<(u
         let line = &heat[y * w..(y + 1) * w];
         for x in 0..w {
             let (a, b) = (x.saturating_sub(r), (x + r).min(w - 1));
-            row[y * w + x] = line[a..=b].iter().copied().fold(f32::NEG_INFINITY, f32::max);
+            row[y * w + x] = line[a..=b]
+                .iter()
+                .copied()
+                .fold(f32::NEG_INFINITY, f32::max);
         }
     }
     let mut out = Vec::new();
@@ -175,7 +182,9 @@ pub fn nms(heat: &[f32], h: usize, w: usize, threshold: f32, k: usize) -> Vec<(u
         for x in 0..w {
             let v = heat[y * w + x];
             if v > threshold {
-                let m = (a..=b).map(|yy| row[yy * w + x]).fold(f32::NEG_INFINITY, f32::max);
+                let m = (a..=b)
+                    .map(|yy| row[yy * w + x])
+                    .fold(f32::NEG_INFINITY, f32::max);
                 if v == m {
                     out.push((x, y));
                 }

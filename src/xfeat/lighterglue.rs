@@ -86,7 +86,11 @@ fn load_linear(
     let mut wt = vec![0f32; d_in * n];
     let mut bt = vec![0f32; n];
     for (o, &r) in rows.iter().enumerate() {
-        let (r, sign) = if r >= 0 { (r as usize, 1.0) } else { ((-r - 1) as usize, -1.0) };
+        let (r, sign) = if r >= 0 {
+            (r as usize, 1.0)
+        } else {
+            ((-r - 1) as usize, -1.0)
+        };
         for i in 0..d_in {
             wt[i * n + o] = sign * w[r * d_in + i];
         }
@@ -149,7 +153,12 @@ impl SelfBlock {
                 }
             })
         };
-        let rows: Vec<i64> = part(0).chain(rot(0)).chain(part(1)).chain(rot(1)).chain(part(2)).collect();
+        let rows: Vec<i64> = part(0)
+            .chain(rot(0))
+            .chain(part(1))
+            .chain(rot(1))
+            .chain(part(2))
+            .collect();
         Ok(Self {
             qkv: load_linear(src, &format!("{prefix}.Wqkv"), D, 3 * D, Some(&rows))?,
             out: load_linear(src, &format!("{prefix}.out_proj"), D, D, None)?,
@@ -284,8 +293,14 @@ impl LighterGlue {
         let mut crosses = Vec::new();
         let mut assign = Vec::new();
         for i in 0..LAYERS {
-            selfs.push(SelfBlock::load(src, &format!("{p}.transformers.{i}.self_attn"))?);
-            crosses.push(CrossBlock::load(src, &format!("{p}.transformers.{i}.cross_attn"))?);
+            selfs.push(SelfBlock::load(
+                src,
+                &format!("{p}.transformers.{i}.self_attn"),
+            )?);
+            crosses.push(CrossBlock::load(
+                src,
+                &format!("{p}.transformers.{i}.cross_attn"),
+            )?);
             let a = format!("{p}.log_assignment.{i}");
             assign.push(Assignment {
                 matchability: load_linear(src, &format!("{a}.matchability"), D, 1, None)?,
@@ -355,7 +370,10 @@ impl LighterGlue {
             return Ok(Side { ind, ..side });
         }
         let idx = Tensor::<1, Int>::from_data(
-            TensorData::new(keep.iter().map(|&i| i as i64).collect::<Vec<_>>(), [keep.len()]),
+            TensorData::new(
+                keep.iter().map(|&i| i as i64).collect::<Vec<_>>(),
+                [keep.len()],
+            ),
             &self.device,
         );
         Ok(Side {
@@ -407,7 +425,10 @@ impl LighterGlue {
         if kpts0.is_empty() || kpts1.is_empty() {
             return Ok(Matches::default());
         }
-        let (mut s0, mut s1) = (self.side(kpts0, desc0, size0), self.side(kpts1, desc1, size1));
+        let (mut s0, mut s1) = (
+            self.side(kpts0, desc0, size0),
+            self.side(kpts1, desc1, size1),
+        );
         for i in 0..LAYERS {
             let d0 = self.selfs[i].forward(s0.desc.clone(), &s0.enc);
             let d1 = self.selfs[i].forward(s1.desc.clone(), &s1.enc);
@@ -462,7 +483,11 @@ impl LighterGlue {
         size1: [usize; 2],
     ) -> Result<Vec<(usize, usize, f32)>, XfeatError> {
         let m = pollster::block_on(self.match_async(kpts0, desc0, size0, kpts1, desc1, size1))?;
-        Ok(m.pairs.iter().zip(&m.scores).map(|(p, &s)| (p[0], p[1], s)).collect())
+        Ok(m.pairs
+            .iter()
+            .zip(&m.scores)
+            .map(|(p, &s)| (p[0], p[1], s))
+            .collect())
     }
 }
 
@@ -476,7 +501,14 @@ async fn read<const N: usize>(t: Tensor<N>) -> Result<Vec<f32>, XfeatError> {
 
 /// kornia's `filter_matches` on the `m x n` log-assignment (dustbins left out): mutual argmax
 /// (first index among equal maxima) with `exp(score) > th`, mapped to the original indices.
-pub fn filter_matches(a: &[f32], m: usize, n: usize, th: f32, ind0: &[usize], ind1: &[usize]) -> Matches {
+pub fn filter_matches(
+    a: &[f32],
+    m: usize,
+    n: usize,
+    th: f32,
+    ind0: &[usize],
+    ind1: &[usize],
+) -> Matches {
     let argmax = |it: &mut dyn Iterator<Item = f32>| {
         let mut best = (0usize, f32::NEG_INFINITY);
         for (i, v) in it.enumerate() {
@@ -486,8 +518,12 @@ pub fn filter_matches(a: &[f32], m: usize, n: usize, th: f32, ind0: &[usize], in
         }
         best
     };
-    let m0: Vec<(usize, f32)> = (0..m).map(|i| argmax(&mut a[i * n..(i + 1) * n].iter().copied())).collect();
-    let m1: Vec<usize> = (0..n).map(|j| argmax(&mut (0..m).map(|i| a[i * n + j])).0).collect();
+    let m0: Vec<(usize, f32)> = (0..m)
+        .map(|i| argmax(&mut a[i * n..(i + 1) * n].iter().copied()))
+        .collect();
+    let m1: Vec<usize> = (0..n)
+        .map(|j| argmax(&mut (0..m).map(|i| a[i * n + j])).0)
+        .collect();
     let mut out = Matches::default();
     for (i, &(j, v)) in m0.iter().enumerate() {
         let score = v.exp();

@@ -29,8 +29,8 @@ use burn::tensor::{Device, Tensor, TensorData};
 pub use crate::xfeat::detect::{DIM, DetectOptions, Features};
 use crate::xfeat::detect::{Geometry, pack, select};
 pub use crate::xfeat::error::XfeatError;
-use crate::xfeat::model::{XfeatModel, bilinear};
 pub use crate::xfeat::model::XfeatDense;
+use crate::xfeat::model::{XfeatModel, bilinear};
 use crate::xfeat::weights::XfeatSource;
 
 /// The coarsest stride of the network: inputs are resized down to multiples of it.
@@ -75,7 +75,10 @@ impl XFeat {
 
     /// Reads the weights file at `path` (see [`weights::default_weights_path`]).
     #[cfg(not(target_arch = "wasm32"))]
-    pub fn load(path: &std::path::Path, device: &Device) -> Result<(Self, Vec<String>), XfeatError> {
+    pub fn load(
+        path: &std::path::Path,
+        device: &Device,
+    ) -> Result<(Self, Vec<String>), XfeatError> {
         let bytes = std::fs::read(path).map_err(|e| XfeatError::Io {
             model: "XFeat",
             path: path.display().to_string(),
@@ -136,8 +139,7 @@ impl XFeat {
     /// [`XFeat::preprocess`]).
     pub fn forward(&self, x: Tensor<4>) -> Result<XfeatDense, XfeatError> {
         let [b, c, h, w] = x.dims();
-        if b == 0 || !(c == 1 || c == 3) || h % STRIDE != 0 || w % STRIDE != 0 || h == 0 || w == 0
-        {
+        if b == 0 || !(c == 1 || c == 3) || h % STRIDE != 0 || w % STRIDE != 0 || h == 0 || w == 0 {
             return Err(XfeatError::BadInput {
                 expected: "[B >= 1, 1 or 3, H, W] with H, W positive multiples of 32",
                 found: vec![b, c, h, w],
@@ -227,12 +229,27 @@ mod tests {
         let dev = crate::gpu::cpu();
         let net = XFeat::random(1, &dev);
         let e = net
-            .detect_and_compute(Tensor::zeros([1, 3, 31, 64], &dev), &DetectOptions::default())
+            .detect_and_compute(
+                Tensor::zeros([1, 3, 31, 64], &dev),
+                &DetectOptions::default(),
+            )
             .unwrap_err();
-        assert!(matches!(e, XfeatError::ImageTooSmall { width: 64, height: 31 }), "{e}");
+        assert!(
+            matches!(
+                e,
+                XfeatError::ImageTooSmall {
+                    width: 64,
+                    height: 31
+                }
+            ),
+            "{e}"
+        );
         assert!(e.to_string().contains("at least 32"));
         let e = net
-            .detect_and_compute(Tensor::zeros([1, 4, 64, 64], &dev), &DetectOptions::default())
+            .detect_and_compute(
+                Tensor::zeros([1, 4, 64, 64], &dev),
+                &DetectOptions::default(),
+            )
             .unwrap_err();
         assert!(matches!(e, XfeatError::BadInput { .. }), "{e}");
         assert!(net.forward(Tensor::zeros([1, 3, 40, 64], &dev)).is_err());
@@ -246,7 +263,9 @@ mod tests {
         let mut v = vec![0f32; 65 * h * w];
         v[(8 * 3 + 5) * h * w + 1] = 20.0;
         let t = Tensor::<4>::from_data(TensorData::new(v, [1, 65, h, w]), &dev);
-        let heat = detect::keypoint_heatmap(t).try_into_vec_as::<f32>().unwrap();
+        let heat = detect::keypoint_heatmap(t)
+            .try_into_vec_as::<f32>()
+            .unwrap();
         let (hh, ww) = (8, 16);
         let (y, x) = (3, 8 + 5);
         let max = heat.iter().copied().fold(0.0, f32::max);

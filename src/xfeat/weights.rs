@@ -70,11 +70,12 @@ impl<'a> XfeatSource<'a> {
         file: &str,
         device: &Device,
     ) -> Result<Self, XfeatError> {
-        let src = WeightSource::from_bytes(bytes, device).map_err(|source| XfeatError::Weights {
-            model,
-            file: file.into(),
-            source,
-        })?;
+        let src =
+            WeightSource::from_bytes(bytes, device).map_err(|source| XfeatError::Weights {
+                model,
+                file: file.into(),
+                source,
+            })?;
         Ok(Self {
             src,
             model,
@@ -98,11 +99,13 @@ impl<'a> XfeatSource<'a> {
     }
 
     fn read(&mut self, name: &str, shape: &[usize]) -> Result<Vec<f32>, XfeatError> {
-        self.src.read(name, shape).map_err(|source| XfeatError::Weights {
-            model: self.model,
-            file: self.file.clone(),
-            source,
-        })
+        self.src
+            .read(name, shape)
+            .map_err(|source| XfeatError::Weights {
+                model: self.model,
+                file: self.file.clone(),
+                source,
+            })
     }
 
     fn upload(&self, w: Vec<f32>, shape: [usize; 4], b: Vec<f32>) -> ConvParams {
