@@ -240,37 +240,63 @@ enum Backend {
 }
 
 /// result.json, trajectory.geojson, trajectory.csv, bev.png and candidates.jpg of a run.
-fn write_outputs(out: &std::path::Path, run: &pipeline::SceneRun) -> Result<()> {
-    std::fs::create_dir_all(out).with_context(|| out.display().to_string())?;
-    let write = |name: &str, bytes: &[u8]| {
-        let p = out.join(name);
-        std::fs::write(&p, bytes).with_context(|| p.display().to_string())
-    };
-    write("result.json", run.result.to_json().as_bytes())?;
-    write(
-        "trajectory.geojson",
-        serde_json::to_string_pretty(&pipeline::geojson(&run.result))?.as_bytes(),
-    )?;
-    write("trajectory.csv", pipeline::csv(&run.result).as_bytes())?;
-    if let Ok(l) = &run.localization {
-        let p = out.join("bev.png");
-        l.bev
-            .rgb
-            .save(&p)
-            .with_context(|| p.display().to_string())?;
-        let thumbs: Vec<(image::RgbImage, bool)> = std::iter::once((l.bev.rgb.clone(), false))
-            .chain(
-                l.candidates
-                    .iter()
-                    .enumerate()
-                    .map(|(k, c)| (run.tiles[c.tile].image.clone(), Some(k) == l.chosen)),
-            )
-            .collect();
-        let sheet = crate::sheet::contact_sheet(&thumbs, 200, 6);
-        let p = out.join("candidates.jpg");
-        sheet.save(&p).with_context(|| p.display().to_string())?;
+/// Fails at once, before any work, when `out` cannot be the output folder.
+fn check_out(out: &std::path::Path) -> Result<()> {
+    if out.exists() && !out.is_dir() {
+        bail!("--out {}: is a file, not a folder", out.display());
     }
-    Ok(())
+    std::fs::create_dir_all(out).with_context(|| format!("--out {}", out.display()))
+}
+
+/// Writes a localized run's files: all into a temporary folder inside `out` first, then each
+/// renamed into place, so that a run killed while writing leaves the previous result whole.
+fn write_outputs(
+    out: &std::path::Path,
+    run: &pipeline::SceneRun,
+    l: &crate::localize::Localization,
+) -> Result<()> {
+    let encode = |img: &image::RgbImage, format| -> Result<Vec<u8>> {
+        let mut bytes = std::io::Cursor::new(Vec::new());
+        img.write_to(&mut bytes, format)?;
+        Ok(bytes.into_inner())
+    };
+    let thumbs: Vec<(image::RgbImage, bool)> = std::iter::once((l.bev.rgb.clone(), false))
+        .chain(
+            l.candidates
+                .iter()
+                .enumerate()
+                .map(|(k, c)| (run.tiles[c.tile].image.clone(), Some(k) == l.chosen)),
+        )
+        .collect();
+    let sheet = crate::sheet::contact_sheet(&thumbs, 200, 6);
+    let files = [
+        (
+            "trajectory.geojson",
+            serde_json::to_string_pretty(&pipeline::geojson(&run.result))?.into_bytes(),
+        ),
+        ("trajectory.csv", pipeline::csv(&run.result).into_bytes()),
+        ("bev.png", encode(&l.bev.rgb, image::ImageFormat::Png)?),
+        ("candidates.jpg", encode(&sheet, image::ImageFormat::Jpeg)?),
+        // Last, so that a result.json is never newer than the files beside it.
+        ("result.json", run.result.to_json().into_bytes()),
+    ];
+    publish(out, &files)
+}
+
+/// Writes `files` into `out` through a temporary folder and renames (each rename is atomic).
+fn publish(out: &std::path::Path, files: &[(&str, Vec<u8>)]) -> Result<()> {
+    let tmp = out.join(format!(".uavloc-writing-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&tmp);
+    std::fs::create_dir_all(&tmp).with_context(|| tmp.display().to_string())?;
+    for (name, bytes) in files {
+        let p = tmp.join(name);
+        std::fs::write(&p, bytes).with_context(|| p.display().to_string())?;
+    }
+    for (name, _) in files {
+        let (from, to) = (tmp.join(name), out.join(name));
+        std::fs::rename(&from, &to).with_context(|| to.display().to_string())?;
+    }
+    std::fs::remove_dir(&tmp).with_context(|| tmp.display().to_string())
 }
 
 /// The exact camera-to-world poses of a synthetic scene (its synth.json), if there is one.
@@ -308,10 +334,13 @@ fn device_of(backend: Backend) -> Result<(burn::tensor::Device, String)> {
     })
 }
 
+/// The largest weights file read (VGGT-1B's is 5 GB).
+const MAX_WEIGHTS_BYTES: u64 = 8 << 30;
+
 /// Loads VGGT from a weights file with a config file (or VGGT-1B's).
 fn load_vggt(
     config: Option<&PathBuf>,
-    weights: &PathBuf,
+    weights: &std::path::Path,
     device: burn::tensor::Device,
 ) -> Result<crate::reconstruct::VggtEngine> {
     use crate::vggt::{Vggt, VggtConfig};
@@ -322,7 +351,7 @@ fn load_vggt(
         }
         None => VggtConfig::vggt_1b(),
     };
-    let bytes = std::fs::read(weights).with_context(|| weights.display().to_string())?;
+    let bytes = scene::read_regular(weights, MAX_WEIGHTS_BYTES).map_err(anyhow::Error::msg)?;
     let (model, warnings) = Vggt::from_bytes(&cfg, &bytes, &device)
         .map_err(|e| anyhow::anyhow!("{}: {e}", weights.display()))?;
     for w in warnings {
@@ -346,6 +375,17 @@ fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Check { scene } => {
             let s = scene::load(&scene)?;
+            if let scene::Gallery::Xyz(src) = &s.scene.gallery {
+                // Every tile is read and decoded: the gallery fails when none arrives.
+                let m =
+                    scene::xyz::mosaic(src, &scene::xyz::SceneTiles::new(s.files.as_ref(), src))
+                        .map_err(|e| {
+                            anyhow::anyhow!("{}: gallery.{}: {}", s.label, e.field, e.problem)
+                        })?;
+                for f in &m.failed {
+                    println!("warning: {f}");
+                }
+            }
             let kind = match &s.scene.gallery {
                 scene::Gallery::Tiles { .. } => "tiles",
                 scene::Gallery::Xyz(_) => "xyz",
@@ -417,7 +457,7 @@ fn run(cli: Cli) -> Result<()> {
                 exposure_stops: exposure,
                 xyz: !no_xyz,
                 ..SynthConfig::default()
-            };
+            });
             let t = web_time::Instant::now();
             let s = synth::generate(&cfg, &out)?;
             let stages: Vec<String> = s
@@ -464,20 +504,20 @@ fn run(cli: Cli) -> Result<()> {
                     AnyEngine::Vggt(Box::new(load_vggt(vggt_config.as_ref(), &w, gpu::cpu())?))
                 }
             };
-            if refine > 3 {
-                bail!("--refine {refine}: at most 3 iterations");
-            }
-            let s = scene::load(&scene)?;
-            let mut clip = s.clip().map_err(anyhow::Error::msg)?;
-            if no_fov {
-                clip.hfov_deg = None;
-            }
             let opts = LocalizeOptions {
                 top_k,
                 refine,
                 validation,
                 ..LocalizeOptions::default()
             };
+            opts.validate()
+                .map_err(|e| anyhow::anyhow!("--{}", e.replacen('_', "-", 1)))?;
+            check_out(&out)?;
+            let s = scene::load(&scene)?;
+            let mut clip = s.clip().map_err(anyhow::Error::msg)?;
+            if no_fov {
+                clip.hfov_deg = None;
+            }
             let run = pipeline::run_scene(
                 &s,
                 &clip,
@@ -494,7 +534,9 @@ fn run(cli: Cli) -> Result<()> {
             )
             .map_err(anyhow::Error::msg)?;
             eprintln!();
-            write_outputs(&out, &run)?;
+            if let Ok(l) = &run.localization {
+                write_outputs(&out, &run, l)?;
+            }
             for (k, v) in &run.result.timings_ms {
                 println!("  {k:<20} {v:>9.1} ms");
             }
@@ -536,6 +578,12 @@ fn run(cli: Cli) -> Result<()> {
                     "result.json",
                 )?]);
                 print!("{}", metrics::table(&m));
+            }
+            if run.localization.is_err() {
+                bail!(
+                    "no frame localized: nothing written, {} is left as it was",
+                    out.display()
+                );
             }
             println!("wrote {}", out.display());
         }
@@ -936,15 +984,22 @@ fn run(cli: Cli) -> Result<()> {
             if let Some(d) = &scene {
                 anyhow::ensure!(d.is_dir(), "--scene {}: not a folder", d.display());
             }
-            crate::serve::serve(&app, scene.as_deref(), &host, port, |url| match &scene {
-                Some(d) => println!(
-                    "uavloc web app at {url} (scene {} under /scene/)",
-                    d.display()
-                ),
-                None => println!(
-                    "uavloc web app at {url} (no scene folder: the demo button will say so)"
-                ),
-            })
+            crate::serve::serve(
+                &app,
+                scene.as_deref(),
+                &host,
+                port,
+                Default::default(),
+                |url| match &scene {
+                    Some(d) => println!(
+                        "uavloc web app at {url} (scene {} under /scene/)",
+                        d.display()
+                    ),
+                    None => println!(
+                        "uavloc web app at {url} (no scene folder: the demo button will say so)"
+                    ),
+                },
+            )
             .map_err(anyhow::Error::msg)?;
         }
         Command::Device { backend } => {

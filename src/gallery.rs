@@ -105,14 +105,29 @@ pub fn describe(
     (out.into_iter().flatten().collect(), new)
 }
 
-/// A descriptor as little-endian f32 bytes, and back (`None` when the length is not whole).
+/// A cache entry: `UAVD`, the float count (u32), the floats, then the FNV-1a checksum of what
+/// precedes it (u64), all little-endian.
 pub fn encode_descriptor(d: &[f32]) -> Vec<u8> {
-    d.iter().flat_map(|x| x.to_le_bytes()).collect()
+    let mut b = b"UAVD".to_vec();
+    b.extend((d.len() as u32).to_le_bytes());
+    b.extend(d.iter().flat_map(|x| x.to_le_bytes()));
+    let sum = fnv(0xcbf2_9ce4_8422_2325, &b);
+    b.extend(sum.to_le_bytes());
+    b
 }
 
+/// The descriptor of a cache entry; `None` for anything truncated, altered or of another layout
+/// (the entry is then recomputed).
 pub fn decode_descriptor(b: &[u8]) -> Option<Vec<f32>> {
-    (b.len().is_multiple_of(4) && !b.is_empty()).then(|| {
-        b.chunks_exact(4)
+    let (body, sum) = b.split_at_checked(b.len().checked_sub(8)?)?;
+    let n = u32::from_le_bytes(body.get(4..8)?.try_into().ok()?) as usize;
+    let ok = body.starts_with(b"UAVD")
+        && n > 0
+        && body.len() == 8 + 4 * n
+        && fnv(0xcbf2_9ce4_8422_2325, body).to_le_bytes() == sum;
+    ok.then(|| {
+        body[8..]
+            .chunks_exact(4)
             .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
             .collect()
     })
@@ -132,7 +147,11 @@ pub fn descriptors(tiles: &[GalleryTile], cache_dir: &Path) -> (Vec<Vec<f32>>, b
     // The cache is an optimisation: failing to write it is not an error.
     let _ = std::fs::create_dir_all(cache_dir);
     for (k, v) in &new {
-        let _ = std::fs::write(path(k), encode_descriptor(v));
+        // Written beside and renamed, so that a killed run leaves no half entry.
+        let tmp = cache_dir.join(format!("{k}.bin.{}.tmp", std::process::id()));
+        if std::fs::write(&tmp, encode_descriptor(v)).is_ok() {
+            let _ = std::fs::rename(&tmp, path(k));
+        }
     }
     (d, new.is_empty())
 }
@@ -188,11 +207,32 @@ mod tests {
         });
         assert_eq!(new.len(), 1);
         assert_eq!(new[0].0, descriptor_key(&more[1]));
-        // A truncated entry is not used.
+        // A truncated entry (even to a whole number of floats) or a flipped bit is not used.
         let key = descriptor_key(&tiles[0]);
-        std::fs::write(dir.path().join(format!("{key}.bin")), [1u8, 2, 3]).unwrap();
-        let (fixed, cached) = descriptors(&tiles, dir.path());
-        assert!(!cached);
-        assert_eq!(fixed, first);
+        let entry = dir.path().join(format!("{key}.bin"));
+        let good = std::fs::read(&entry).unwrap();
+        let mut flipped = good.clone();
+        flipped[20] ^= 1;
+        for bad in [
+            vec![1u8, 2, 3],
+            good[..good.len() - 8].to_vec(),
+            good[..16].to_vec(),
+            flipped,
+        ] {
+            std::fs::write(&entry, bad).unwrap();
+            let (fixed, cached) = descriptors(&tiles, dir.path());
+            assert!(!cached);
+            assert_eq!(fixed, first);
+            assert_eq!(
+                std::fs::read(&entry).unwrap(),
+                good,
+                "the bad entry is rebuilt"
+            );
+        }
+        assert_eq!(
+            std::fs::read_dir(dir.path()).unwrap().count(),
+            2,
+            "no temporary files left"
+        );
     }
 }

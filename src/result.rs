@@ -66,6 +66,12 @@ impl LocResult {
                 scene.frames.len()
             )
         });
+        p.check(r.scene == scene.name, "scene", || {
+            format!("{:?} is not this scene ({:?})", r.scene, scene.name)
+        });
+        p.check(!r.retrieval.is_empty(), "retrieval", || {
+            "is empty; a result ranks at least the top 10 candidates (or all, if fewer)".into()
+        });
         for (i, x) in r.retrieval.iter().enumerate() {
             p.check(x.score.is_finite(), format!("retrieval[{i}].score"), || {
                 format!("{} is not finite", x.score)

@@ -3,35 +3,13 @@
 #![cfg(not(target_arch = "wasm32"))]
 
 use serde_json::{Value, json};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use uavloc::format::FormatErrors;
 use uavloc::result::LocResult;
 use uavloc::scene::{self, Scene, XyzSource, xyz};
 
-const HANDMADE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/handmade");
-
-/// A copy of the hand-made scene in a temporary folder, with its scene.json changed by `edit`.
-fn variant(edit: impl FnOnce(&mut Value)) -> (tempfile::TempDir, PathBuf) {
-    let dir = tempfile::tempdir().unwrap();
-    for sub in ["frames", "gallery"] {
-        std::fs::create_dir(dir.path().join(sub)).unwrap();
-        for e in std::fs::read_dir(Path::new(HANDMADE).join(sub)).unwrap() {
-            let e = e.unwrap();
-            std::fs::copy(e.path(), dir.path().join(sub).join(e.file_name())).unwrap();
-        }
-    }
-    let mut v: Value =
-        serde_json::from_str(&std::fs::read_to_string(format!("{HANDMADE}/scene.json")).unwrap())
-            .unwrap();
-    edit(&mut v);
-    std::fs::write(
-        dir.path().join("scene.json"),
-        serde_json::to_string_pretty(&v).unwrap(),
-    )
-    .unwrap();
-    let p = dir.path().to_path_buf();
-    (dir, p)
-}
+mod handmade;
+use handmade::{HANDMADE, variant};
 
 fn load_err(edit: impl FnOnce(&mut Value)) -> String {
     let (_d, p) = variant(edit);
@@ -126,10 +104,10 @@ fn structural_problems_each_get_a_line() {
         "format: \"uavloc-scene/9\" is not \"uavloc-scene/1\"",
         "frames: has 1 frame(s); at least 2 are needed",
         "gallery.tiles[1].id: \"A\" is used by an earlier tile",
-        "gallery.tiles[2].meters_per_pixel: 0 is not a positive number",
+        "gallery.tiles[2].meters_per_pixel: 0 is not a ground resolution in 0.001–10000 m per pixel",
         "ground_truth.tile_id: \"Z\" is not a gallery tile",
         "ground_truth.frames: has 4 entries for 1 frames",
-        "camera.hfov_deg: 200 is not in (0, 180)",
+        "camera.hfov_deg: 200° is not a pinhole camera's horizontal field of view (1–170°)",
         "ground_truth.frames[0].heading_deg: 360 is not in [0, 360)",
     ] {
         assert!(e.contains(want), "missing {want:?} in\n{e}");

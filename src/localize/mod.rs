@@ -66,6 +66,23 @@ impl Default for LocalizeOptions {
     }
 }
 
+impl LocalizeOptions {
+    /// The one check of user-set options, for the command line and the page alike: a message
+    /// naming the option and its range.
+    pub fn validate(&self) -> Result<(), String> {
+        if !(1..=100).contains(&self.top_k) {
+            return Err(format!(
+                "top_k {}: candidates aligned must be 1–100",
+                self.top_k
+            ));
+        }
+        if self.refine > 3 {
+            return Err(format!("refine {}: at most 3 iterations", self.refine));
+        }
+        Ok(())
+    }
+}
+
 /// One aligned and validated candidate.
 #[derive(Debug, Clone)]
 pub struct Candidate {

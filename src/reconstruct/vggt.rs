@@ -12,6 +12,12 @@ use burn::tensor::{Device, Tensor, TensorData};
 use image::imageops::{FilterType, resize};
 use nalgebra::{Matrix3, Vector3};
 
+/// The most frames VGGT is run on: its global attention's cost and memory grow as their square.
+pub const MAX_FRAMES: usize = 64;
+/// The most elongated frame: the input width is the model's, so a 1×2000 frame would become a
+/// 518×1 036 000 input.
+pub const MAX_ASPECT: u32 = 4;
+
 /// VGGT behind the engine interface.
 pub struct VggtEngine {
     pub model: Vggt,
@@ -57,6 +63,16 @@ impl VggtEngine {
                 clip.names[k],
                 clip.frames[k].width(),
                 clip.frames[k].height()
+            )));
+        }
+        if s > MAX_FRAMES {
+            return Err(engine_err(format!(
+                "{s} frames; VGGT's global attention grows as the square of the frames: at most {MAX_FRAMES}"
+            )));
+        }
+        if w0.max(h0) > MAX_ASPECT * w0.min(h0) {
+            return Err(engine_err(format!(
+                "frames of {w0}×{h0}: VGGT takes frames at most {MAX_ASPECT}:1 (the model's width is fixed, so a tall frame becomes a huge input)"
             )));
         }
         let (w, h) = self.input_size(w0, h0);

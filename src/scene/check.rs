@@ -4,6 +4,15 @@ use super::{Gallery, SCENE_FORMAT, Scene, xyz};
 use crate::format::{FormatErrors, Problems};
 use std::collections::HashSet;
 
+/// The ground resolutions a tile may have: from a centimetre-scale drone orthophoto to a
+/// 10 km-per-pixel overview. Outside it a value is a mistake (and 1e308 or 1e-300 would overflow
+/// every scale derived from it).
+pub const MPP_RANGE: std::ops::RangeInclusive<f64> = 0.001..=10_000.0;
+
+/// Horizontal fields of view a pinhole camera model can take: beyond 170° the image plane is
+/// nearly parallel to the rays at its edges (a fisheye needs a lens model).
+pub const HFOV_RANGE: std::ops::RangeInclusive<f64> = 1.0..=170.0;
+
 pub(super) fn structure(s: &Scene, file: &str) -> Result<(), FormatErrors> {
     let mut p = Problems::new(file);
     p.check(s.format == SCENE_FORMAT, "format", || {
@@ -15,8 +24,14 @@ pub(super) fn structure(s: &Scene, file: &str) -> Result<(), FormatErrors> {
             format!("has {} frame(s); at least 2 are needed", s.frames.len())
         });
     }
+    let mut frame_paths = HashSet::new();
     for (i, f) in s.frames.iter().enumerate() {
         check_path(&mut p, &f.image, &format!("frames[{i}].image"));
+        p.check(
+            frame_paths.insert(f.image.as_str()),
+            format!("frames[{i}].image"),
+            || format!("{:?} is already an earlier frame", f.image),
+        );
         if let Some(t) = f.t {
             p.check(t.is_finite() && t >= 0.0, format!("frames[{i}].t"), || {
                 format!("{t} is not a time ≥ 0 s")
@@ -27,11 +42,13 @@ pub(super) fn structure(s: &Scene, file: &str) -> Result<(), FormatErrors> {
         check_path(&mut p, v, "video");
     }
     if let Some(h) = s.camera.as_ref().and_then(|c| c.hfov_deg) {
-        p.check(
-            h.is_finite() && h > 0.0 && h < 180.0,
-            "camera.hfov_deg",
-            || format!("{h} is not in (0, 180)"),
-        );
+        p.check(HFOV_RANGE.contains(&h), "camera.hfov_deg", || {
+            format!(
+                "{h}° is not a pinhole camera's horizontal field of view ({}–{}°)",
+                HFOV_RANGE.start(),
+                HFOV_RANGE.end()
+            )
+        });
     }
     let ids: Vec<String> = match &s.gallery {
         Gallery::Tiles { tiles } => {
@@ -47,8 +64,12 @@ pub(super) fn structure(s: &Scene, file: &str) -> Result<(), FormatErrors> {
                 p.number(t.center.lat, -90.0..=90.0, f("center.lat"));
                 p.number(t.center.lon, -180.0..=180.0, f("center.lon"));
                 let m = t.meters_per_pixel;
-                p.check(m.is_finite() && m > 0.0, f("meters_per_pixel"), || {
-                    format!("{m} is not a positive number")
+                p.check(MPP_RANGE.contains(&m), f("meters_per_pixel"), || {
+                    format!(
+                        "{m} is not a ground resolution in {}–{} m per pixel",
+                        MPP_RANGE.start(),
+                        MPP_RANGE.end()
+                    )
                 });
             }
             tiles.iter().map(|t| t.id.clone()).collect()

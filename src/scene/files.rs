@@ -13,7 +13,22 @@ pub trait SceneFiles {
     fn read(&self, rel: &str) -> Result<Vec<u8>, String>;
 }
 
-/// A scene folder on disk.
+/// The largest file a scene may hold (a video included); larger ones are refused before they
+/// are read.
+pub const MAX_FILE_BYTES: u64 = 1 << 30;
+
+/// The largest scene.json read.
+pub const MAX_JSON_BYTES: u64 = 64 << 20;
+
+/// The most pixels an image may decode to (about 8K × 5K); a header claiming more is refused
+/// before anything is allocated.
+pub const MAX_IMAGE_PIXELS: u64 = 40_000_000;
+
+/// The smallest side a frame may have: below it no features are found to match.
+pub const MIN_FRAME_SIDE: u32 = 32;
+
+/// A scene folder on disk. Only regular files inside it are read: a path through a symlink
+/// that leaves the folder, a FIFO, a device, or a file over [`MAX_FILE_BYTES`] is an error.
 #[cfg(not(target_arch = "wasm32"))]
 pub struct Folder(pub std::path::PathBuf);
 
@@ -26,13 +41,51 @@ impl SceneFiles for Folder {
             ));
         }
         let path = self.0.join(rel);
-        std::fs::read(&path).map_err(|e| match e.kind() {
+        let real = std::fs::canonicalize(&path).map_err(|e| match e.kind() {
             std::io::ErrorKind::NotFound => {
                 format!("{rel:?} does not exist ({})", path.display())
             }
             _ => format!("{}: {e}", path.display()),
-        })
+        })?;
+        let root =
+            std::fs::canonicalize(&self.0).map_err(|e| format!("{}: {e}", self.0.display()))?;
+        if !real.starts_with(&root) {
+            return Err(format!(
+                "{rel:?} leads outside the scene folder (to {}) through a symlink",
+                real.display()
+            ));
+        }
+        read_regular(&real, MAX_FILE_BYTES).map_err(|e| format!("{rel:?}: {e}"))
     }
+}
+
+/// Reads a regular file of at most `limit` bytes: a FIFO, a device (`/dev/zero`) or a folder is
+/// refused before it is opened, and a file that grows past the limit while read is cut off.
+#[cfg(not(target_arch = "wasm32"))]
+pub fn read_regular(path: &std::path::Path, limit: u64) -> Result<Vec<u8>, String> {
+    use std::io::Read;
+    let meta = std::fs::metadata(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    if !meta.file_type().is_file() {
+        return Err(format!("{} is not a regular file", path.display()));
+    }
+    if meta.len() > limit {
+        return Err(format!(
+            "{} is {} bytes; the limit is {limit}",
+            path.display(),
+            meta.len()
+        ));
+    }
+    let mut bytes = Vec::with_capacity(meta.len() as usize);
+    std::fs::File::open(path)
+        .and_then(|f| f.take(limit + 1).read_to_end(&mut bytes))
+        .map_err(|e| format!("{}: {e}", path.display()))?;
+    if bytes.len() as u64 > limit {
+        return Err(format!(
+            "{} grew past the limit of {limit} bytes while read",
+            path.display()
+        ));
+    }
+    Ok(bytes)
 }
 
 /// Files held in memory; `failed` records why a file could not be had (a tile server's 404).
@@ -96,8 +149,43 @@ impl LoadedScene {
     }
 }
 
-fn decode(bytes: &[u8], rel: &str) -> Result<image::DynamicImage, String> {
-    image::load_from_memory(bytes).map_err(|e| format!("{rel:?} does not decode: {e}"))
+/// Decodes an image, refusing before any allocation one whose header claims more than
+/// [`MAX_IMAGE_PIXELS`], and a JPEG cut short (the decoder would fill its missing rows grey).
+pub fn decode(bytes: &[u8], rel: &str) -> Result<image::DynamicImage, String> {
+    let reader = || {
+        image::ImageReader::new(std::io::Cursor::new(bytes))
+            .with_guessed_format()
+            .map_err(|e| format!("{rel:?} does not decode: {e}"))
+    };
+    let (w, h) = reader()?
+        .into_dimensions()
+        .map_err(|e| format!("{rel:?} does not decode: {e}"))?;
+    if u64::from(w) * u64::from(h) > MAX_IMAGE_PIXELS {
+        return Err(format!(
+            "{rel:?} is {w}×{h} pixels; the limit is {MAX_IMAGE_PIXELS} pixels"
+        ));
+    }
+    let mut r = reader()?;
+    if r.format() == Some(image::ImageFormat::Jpeg) && !jpeg_complete(bytes) {
+        return Err(format!(
+            "{rel:?} is a truncated JPEG (no end-of-image marker after its scan)"
+        ));
+    }
+    let mut limits = image::Limits::default();
+    limits.max_alloc = Some(u64::from(w) * u64::from(h) * 8 + (16 << 20));
+    r.limits(limits);
+    r.decode()
+        .map_err(|e| format!("{rel:?} does not decode: {e}"))
+}
+
+/// Whether a JPEG's last scan ends in an end-of-image marker (`FF D9` after the last
+/// start-of-scan `FF DA`: inside a scan a data byte `FF` is always followed by `00` or a restart
+/// marker, and an EXIF thumbnail's scan comes before the image's).
+fn jpeg_complete(bytes: &[u8]) -> bool {
+    let Some(sos) = bytes.windows(2).rposition(|w| w == [0xFF, 0xDA]) else {
+        return false;
+    };
+    bytes[sos..].windows(2).any(|w| w == [0xFF, 0xD9])
 }
 
 #[cfg(not(target_arch = "wasm32"))]
@@ -118,7 +206,9 @@ pub fn load(path: &std::path::Path) -> Result<LoadedScene, FormatErrors> {
         path.to_path_buf()
     };
     let label = file.display().to_string();
-    let text = std::fs::read_to_string(&file).map_err(|e| one(&label, "(file)", e.to_string()))?;
+    let bytes = read_regular(&file, MAX_JSON_BYTES).map_err(|e| one(&label, "(file)", e))?;
+    let text =
+        String::from_utf8(bytes).map_err(|e| one(&label, "(file)", format!("not UTF-8: {e}")))?;
     let dir = file.parent().map(|p| p.to_path_buf()).unwrap_or_default();
     let s = load_from(&text, &label, Box::new(Folder(dir.clone())))?;
     if let super::Gallery::Xyz(src) = &s.scene.gallery
@@ -147,8 +237,16 @@ pub fn load_from(
         Ok((img.width(), img.height()))
     };
     for (i, f) in scene.frames.iter().enumerate() {
-        if let Err(e) = size(&f.image) {
-            p.add(format!("frames[{i}].image"), e);
+        match size(&f.image) {
+            Err(e) => p.add(format!("frames[{i}].image"), e),
+            Ok((w, h)) if w.min(h) < MIN_FRAME_SIDE => p.add(
+                format!("frames[{i}].image"),
+                format!(
+                    "{:?} is {w}×{h} pixels; a frame needs at least {MIN_FRAME_SIDE} on each side",
+                    f.image
+                ),
+            ),
+            Ok(_) => {}
         }
     }
     if let Some(v) = &scene.video {

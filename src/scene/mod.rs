@@ -14,8 +14,11 @@ use crate::geo::{BBox, LatLon};
 use serde::{Deserialize, Serialize};
 
 #[cfg(not(target_arch = "wasm32"))]
-pub use files::{Folder, load};
-pub use files::{LoadedScene, Memory, SceneFiles, load_from};
+pub use files::{Folder, load, read_regular};
+pub use files::{
+    LoadedScene, MAX_FILE_BYTES, MAX_IMAGE_PIXELS, MIN_FRAME_SIDE, Memory, SceneFiles, decode,
+    load_from,
+};
 
 /// The `format` value of a scene file.
 pub const SCENE_FORMAT: &str = "uavloc-scene/1";
@@ -76,11 +79,48 @@ pub struct XyzSource {
 }
 
 /// The satellite gallery to search.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "kind", rename_all = "lowercase", deny_unknown_fields)]
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(tag = "kind", rename_all = "lowercase")]
 pub enum Gallery {
     Tiles { tiles: Vec<Tile> },
     Xyz(XyzSource),
+}
+
+/// By hand rather than derived: serde's internally tagged enums buffer their content and lose
+/// the path of an error inside it, so a bad field of one tile was reported as `gallery` alone.
+/// Here the variant is read with its own path, which the message carries (`tiles[3].colour`).
+impl<'de> Deserialize<'de> for Gallery {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        use serde::de::Error;
+        #[derive(Deserialize)]
+        #[serde(deny_unknown_fields)]
+        struct Tiles {
+            tiles: Vec<Tile>,
+        }
+        fn inner<T: serde::de::DeserializeOwned, E: Error>(v: serde_json::Value) -> Result<T, E> {
+            serde_path_to_error::deserialize(v).map_err(|e| {
+                let path = e.path().to_string();
+                match path.as_str() {
+                    "." => E::custom(e.into_inner()),
+                    _ => E::custom(format!("{path}: {}", e.into_inner())),
+                }
+            })
+        }
+        let serde_json::Value::Object(mut map) = serde_json::Value::deserialize(d)? else {
+            return Err(D::Error::custom("expected an object with a \"kind\""));
+        };
+        let kind = map.remove("kind");
+        match kind.as_ref().and_then(|k| k.as_str()) {
+            Some("tiles") => Ok(Gallery::Tiles {
+                tiles: inner::<Tiles, _>(map.into())?.tiles,
+            }),
+            Some("xyz") => Ok(Gallery::Xyz(inner(map.into())?)),
+            _ => Err(D::Error::custom(format!(
+                "kind: {} is not \"tiles\" or \"xyz\"",
+                kind.map_or("missing".into(), |k| k.to_string())
+            ))),
+        }
+    }
 }
 
 /// The truth, for evaluation.

@@ -208,7 +208,7 @@ pub fn mosaic(src: &XyzSource, fetcher: &dyn TileFetcher) -> Result<Mosaic, XyzE
         let name = format!("tile {}/{tx}/{ty}", src.zoom);
         let tile = fetcher
             .fetch(src.zoom, tx, ty)
-            .and_then(|b| image::load_from_memory(&b).map_err(|e| format!("does not decode: {e}")))
+            .and_then(|b| super::files::decode(&b, "the tile"))
             .map(|i| i.to_rgb8())
             .and_then(|i| match i.dimensions() {
                 (w, h) if w == t && h == t => Ok(i),

@@ -113,6 +113,37 @@ fn nodes(v: &Val, cap: usize) -> usize {
     n
 }
 
+/// Most values on the pickle stack or in its memo: a state dict needs a few thousand (torch
+/// batches `SETITEMS` by 1000); a file of MARKs would otherwise take 48 bytes per input byte.
+const STACK_LIMIT: usize = 1 << 16;
+const MEMO_LIMIT: usize = 1 << 20;
+
+/// Deepest nesting of containers: a state dict nests a handful (dict, tensor arguments, size
+/// tuple); without a bound, building, flattening and dropping a deep value overflow the stack.
+const DEPTH_LIMIT: usize = 32;
+
+/// Fails when one of the items that go into a container nests deeper than the limit allows.
+/// Each value is walked once per container it is put in, so this costs at most the limit times
+/// the pickle's size.
+fn shallow(items: &[Val], at: usize) -> Result<(), String> {
+    match items.iter().any(|v| deeper_than(v, DEPTH_LIMIT - 1)) {
+        true => Err(format!(
+            "pickle nests containers deeper than {DEPTH_LIMIT} at byte {at}: not a state dict"
+        )),
+        false => Ok(()),
+    }
+}
+
+/// Whether `v` nests containers deeper than `limit` (the recursion stops at `limit`).
+fn deeper_than(v: &Val, limit: usize) -> bool {
+    let children: Box<dyn Iterator<Item = &Val>> = match v {
+        Val::Tuple(x) | Val::List(x) => Box::new(x.iter()),
+        Val::Dict(d) => Box::new(d.iter().flat_map(|(k, v)| [k, v])),
+        _ => return false,
+    };
+    limit == 0 || children.into_iter().any(|c| deeper_than(c, limit - 1))
+}
+
 /// Run the pickle, returning the root object.
 pub(crate) fn unpickle(p: &[u8]) -> Result<Val, String> {
     let mut stack: Vec<Val> = Vec::new();
@@ -149,6 +180,14 @@ pub(crate) fn unpickle(p: &[u8]) -> Result<Val, String> {
         Ok(s)
     };
     loop {
+        if copied > COPY_LIMIT {
+            return Err("pickle expands beyond the size of a state dict".into());
+        }
+        if stack.len() > STACK_LIMIT || memo.len() > MEMO_LIMIT {
+            return Err(format!(
+                "pickle holds more than {STACK_LIMIT} values on its stack or {MEMO_LIMIT} in its memo at byte {i}: not a state dict"
+            ));
+        }
         let op = *p.get(i).ok_or_else(eof)?;
         i += 1;
         match op {
@@ -229,20 +268,23 @@ pub(crate) fn unpickle(p: &[u8]) -> Result<Val, String> {
             }
             b'q' => {
                 let k = take(&mut i, 1)?[0] as u64;
-                memo.insert(k, stack.last().cloned().ok_or("BINPUT on empty stack")?);
+                let v = stack.last().ok_or("BINPUT on empty stack")?;
+                copied += nodes(v, COPY_LIMIT);
+                memo.insert(k, v.clone());
             }
             b'r' => {
                 let s = take(&mut i, 4)?;
                 let k = u32::from_le_bytes([s[0], s[1], s[2], s[3]]) as u64;
-                memo.insert(
-                    k,
-                    stack.last().cloned().ok_or("LONG_BINPUT on empty stack")?,
-                );
+                let v = stack.last().ok_or("LONG_BINPUT on empty stack")?;
+                copied += nodes(v, COPY_LIMIT);
+                memo.insert(k, v.clone());
             }
             0x94 => {
                 // MEMOIZE
                 let k = memo.len() as u64;
-                memo.insert(k, stack.last().cloned().ok_or("MEMOIZE on empty stack")?);
+                let v = stack.last().ok_or("MEMOIZE on empty stack")?;
+                copied += nodes(v, COPY_LIMIT);
+                memo.insert(k, v.clone());
             }
             b'h' | b'j' => {
                 let k = if op == b'h' {
@@ -261,16 +303,19 @@ pub(crate) fn unpickle(p: &[u8]) -> Result<Val, String> {
             }
             b't' => {
                 let items = pop_mark(&mut stack)?;
+                shallow(&items, i)?;
                 stack.push(Val::Tuple(items))
             }
             0x85..=0x87 => {
                 let n = (op - 0x84) as usize;
                 let at = stack.len().checked_sub(n).ok_or("pickle stack underflow")?;
                 let items = stack.split_off(at);
+                shallow(&items, i)?;
                 stack.push(Val::Tuple(items))
             }
             b'l' => {
                 let items = pop_mark(&mut stack)?;
+                shallow(&items, i)?;
                 stack.push(Val::List(items))
             }
             b'a' | b'e' => {
@@ -279,6 +324,7 @@ pub(crate) fn unpickle(p: &[u8]) -> Result<Val, String> {
                 } else {
                     pop_mark(&mut stack)?
                 };
+                shallow(&items, i)?;
                 if let Some(Val::List(l)) = stack.last_mut() {
                     l.extend(items);
                 }
@@ -291,6 +337,7 @@ pub(crate) fn unpickle(p: &[u8]) -> Result<Val, String> {
                 } else {
                     pop_mark(&mut stack)?
                 };
+                shallow(&items, i)?;
                 if let Some(Val::Dict(d)) = stack.last_mut() {
                     let mut it = items.into_iter();
                     while let (Some(k), Some(v)) = (it.next(), it.next()) {
@@ -347,5 +394,59 @@ pub(crate) fn collect(prefix: &str, v: Val, out: &mut Vec<(String, TensorRef)>) 
                 _ => {}
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `{"a": {"a": … {} …}}` nested `depth` times, as protocol-2 opcodes.
+    fn nested_dicts(depth: usize) -> Vec<u8> {
+        let mut p = vec![0x80, 2];
+        for _ in 0..depth {
+            p.extend_from_slice(b"}\x8c\x01a"); // EMPTY_DICT, SHORT_BINUNICODE "a"
+        }
+        p.push(b'}');
+        p.extend(std::iter::repeat_n(b's', depth)); // SETITEM back up
+        p.push(b'.');
+        p
+    }
+
+    #[test]
+    fn shallow_dicts_unpickle() {
+        let Val::Dict(d) = unpickle(&nested_dicts(5)).ok().unwrap() else {
+            panic!("not a dict")
+        };
+        assert_eq!(d.len(), 1);
+    }
+
+    #[test]
+    fn deep_nesting_is_an_error_not_a_stack_overflow() {
+        let err = unpickle(&nested_dicts(20_000)).err().unwrap();
+        assert!(err.contains("deeper than 32"), "{err}");
+    }
+
+    #[test]
+    fn a_file_of_marks_is_refused_early() {
+        let mut p = vec![0x80, 2];
+        p.extend(std::iter::repeat_n(b'(', 40 << 20));
+        p.push(b'.');
+        let err = unpickle(&p).err().unwrap();
+        assert!(err.contains("stack"), "{err}");
+    }
+
+    #[test]
+    fn memo_copies_are_bounded() {
+        // A list of 1000 items put in the memo, then fetched 1 000 000 times.
+        let mut p = vec![0x80, 2, b']', b'('];
+        p.extend(std::iter::repeat_n(b'N', 1000));
+        p.extend_from_slice(b"eq\x00");
+        for _ in 0..1_000_000 {
+            p.extend_from_slice(b"h\x000"); // BINGET 0, POP
+        }
+        p.push(b'.');
+        let err = unpickle(&p).err().unwrap();
+        assert!(err.contains("expands"), "{err}");
     }
 }

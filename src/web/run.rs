@@ -49,10 +49,10 @@ impl RunOptions {
     fn localize(&self) -> Result<LocalizeOptions, String> {
         let mut o = LocalizeOptions::default();
         if let Some(k) = self.top_k {
-            o.top_k = k.clamp(1, 100);
+            o.top_k = k;
         }
         if let Some(r) = self.refine {
-            o.refine = r.min(3);
+            o.refine = r;
         }
         if let Some(v) = &self.validation {
             o.validation = match v.as_str() {
@@ -67,6 +67,7 @@ impl RunOptions {
                 }
             };
         }
+        o.validate().map_err(|e| format!("options.{e}"))?;
         Ok(o)
     }
 }

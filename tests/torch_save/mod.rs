@@ -74,8 +74,13 @@ pub fn write(entries: &[Entry]) -> Vec<u8> {
         files.push((format!("archive/data/{key}"), e.3.clone()));
     }
     files.push(("archive/version".into(), b"3\n".to_vec()));
+    zip(&files)
+}
+
+/// A zip of stored (uncompressed) entries, as `torch.save` writes them.
+pub fn zip(files: &[(String, Vec<u8>)]) -> Vec<u8> {
     let (mut out, mut central) = (Vec::new(), Vec::new());
-    for (name, data) in &files {
+    for (name, data) in files {
         let (crc, len, off) = (crc32(data), data.len() as u32, out.len() as u32);
         let common = |v: &mut Vec<u8>| {
             v.extend_from_slice(&[20, 0, 0, 0, 0, 0, 0, 0, 0, 0]); // version, flags, stored, time, date

@@ -6,6 +6,7 @@
 
 pub mod align;
 pub mod descriptor;
+pub mod keypoints;
 
 pub use align::{Alignment, align};
 pub use descriptor::{FeatureMap, features, pool, query_descriptors, similarity, tile_descriptor};
