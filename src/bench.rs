@@ -1,6 +1,11 @@
 //! `uavloc bench`: the benchmark suites. The standard suite is generated here (and cached): 24
 //! synthetic scenes across seeds, trajectory kinds, altitudes and latitudes; each is
-//! reconstructed once and localized under the method (or every variant of the ablation).
+//! reconstructed once and localized under the method (or every variant of the ablation). The
+//! appearance suite ([`appearance`]) puts the gap between gallery and clip on the same machinery;
+//! [`report`] prints and writes both.
+
+pub mod appearance;
+pub mod report;
 
 use crate::localize::{LocalizeOptions, Validation, groundwork, localize};
 use crate::metrics::SceneScore;
@@ -9,16 +14,19 @@ use crate::reconstruct::ClassicalEngine;
 use crate::synth::{self, SynthConfig, Trajectory};
 use std::path::{Path, PathBuf};
 
+/// The suites' sites (latitude, longitude): 45° S to 60° N, the Norway UTM exception, the equator.
+pub const SITES: [(f64, f64); 6] = [
+    (30.52151, 114.35712),
+    (-33.92487, 18.42406),
+    (51.5, -0.1),
+    (60.39, 5.32),
+    (0.2, -78.5),
+    (-45.0, 170.0),
+];
+
 /// The standard suite's scene configs.
 pub fn standard_suite() -> Vec<SynthConfig> {
-    let sites = [
-        (30.52151, 114.35712),
-        (-33.92487, 18.42406),
-        (51.5, -0.1),
-        (60.39, 5.32),
-        (0.2, -78.5),
-        (-45.0, 170.0),
-    ];
+    let sites = SITES;
     let alts = [(250.0, 120.0), (200.0, 150.0), (300.0, 180.0)];
     (1..=24u64)
         .map(|seed| {
@@ -135,8 +143,28 @@ pub struct SceneRow {
     pub peak: Option<f64>,
     /// The share of independent placements that agree with the chosen one.
     pub agreement: Option<f64>,
+    /// The mean offset (east, north; m) of the localized frames from their true positions.
+    pub offset_m: Option<[f64; 2]>,
     pub seconds: f64,
     pub error: Option<String>,
+}
+
+/// The mean offset (east, north; m) of a result's localized frames from the scene's truth.
+pub fn mean_offset(scene: &crate::scene::Scene, r: &crate::result::LocResult) -> Option<[f64; 2]> {
+    let gt = scene.ground_truth.as_ref()?;
+    let d: Vec<(f64, f64)> = r
+        .frames
+        .iter()
+        .zip(&gt.frames)
+        .filter_map(|(f, t)| Some(crate::geo::east_north(t.position(), f.position()?)))
+        .collect();
+    let n = d.len() as f64;
+    (!d.is_empty()).then(|| {
+        [
+            d.iter().map(|p| p.0).sum::<f64>() / n,
+            d.iter().map(|p| p.1).sum::<f64>() / n,
+        ]
+    })
 }
 
 /// Reconstructs each scene once and localizes it under every variant (descriptors cached under
@@ -172,6 +200,7 @@ pub fn run(
                     confidence: None,
                     peak: None,
                     agreement: None,
+                    offset_m: None,
                     seconds: rec_s,
                     error: Some(e.clone()),
                 },
@@ -204,6 +233,7 @@ pub fn run(
                             c.alignment.map(|a| f64::from(a.peak))
                         }),
                         agreement: loc.as_ref().ok().and_then(|l| l.agreement),
+                        offset_m: mean_offset(&s.scene, &r),
                         seconds: rec_s + t.elapsed().as_secs_f64(),
                         error: loc.err(),
                     }

@@ -2,7 +2,7 @@
 
 use crate::localize::{LocalizeOptions, Validation};
 use crate::reconstruct::{AnyEngine, ClassicalEngine, export};
-use crate::synth::{self, SynthConfig, Trajectory};
+use crate::synth::{self, Season, Shadows, SynthConfig, Town, Trajectory};
 use crate::{gallery, pipeline};
 use crate::{gpu, metrics, result::LocResult, scene};
 use anyhow::{Context, Result, bail};
@@ -88,6 +88,8 @@ enum Command {
         /// Skip the XYZ pyramid.
         #[arg(long)]
         no_xyz: bool,
+        #[command(flatten)]
+        look: LookArgs,
     },
     /// Localize a scene's clip: reconstruct it, draw the BEV, retrieve and align the top-K
     /// gallery candidates, validate them and give every frame's position and heading. Writes
@@ -132,10 +134,13 @@ enum Command {
         no_fov: bool,
     },
     /// Run a benchmark suite: `standard` generates (and caches) 24 synthetic scenes across
-    /// seeds, trajectories, altitudes and latitudes; `university1652` and `sues200` read those
-    /// datasets' layouts from --data (listed, not localized: they have no tile geography).
-    /// The standard suite is reconstructed and localized scene by scene; per-scene rows (peak,
-    /// agreement, confidence) and the metrics go to OUT/bench.json.
+    /// seeds, trajectories, altitudes and latitudes; `appearance` 24 across the appearance gap
+    /// (grid and suburban towns, suns far apart or shadows on one side, another season and roof
+    /// tints, coarse satellites; seeds 1–12 tune, 13–24 test, reported apart, each wrong answer
+    /// classified by its offset in blocks of the street grid); `university1652` and `sues200`
+    /// read those datasets' layouts from --data (listed, not localized: they have no tile
+    /// geography). The generated suites are reconstructed and localized scene by scene;
+    /// per-scene rows (peak, agreement, confidence) and the metrics go to OUT/bench.json.
     Bench {
         #[arg(long, value_enum, default_value_t = Suite::Standard)]
         suite: Suite,
@@ -166,6 +171,9 @@ enum Command {
         /// Only the first N scenes of the suite.
         #[arg(long)]
         limit: Option<usize>,
+        /// The appearance suite's seeds: all, tuning (1–12) or test (13–24).
+        #[arg(long, value_enum, default_value_t = Splits::All)]
+        split: Splits,
     },
     /// Run a small burn computation on a compute backend, check its numbers and print the
     /// adapter it ran on.
@@ -217,9 +225,74 @@ enum Command {
     },
 }
 
+/// `uavloc synth`'s town style and the appearance gap between the gallery and the clip.
+#[derive(clap::Args)]
+struct LookArgs {
+    /// Town style: standard; grid (a regular street grid of near-identical blocks: the aliasing
+    /// case); suburb (low houses with gardens along curving streets).
+    #[arg(long, value_enum, default_value_t = Town::Standard)]
+    town: Town,
+    /// Gallery tiles' metres per pixel: a coarser satellite (e.g. 0.3–0.6) is box-filtered
+    /// from the world's 0.25 m cells; with --tile-px, the tiles' side in pixels.
+    #[arg(long, default_value_t = 0.25)]
+    tile_mpp: f64,
+    #[arg(long, default_value_t = 512)]
+    tile_px: u32,
+    /// The satellite sun's azimuth minus the UAV sun's (°; e.g. 90–180 for suns far apart);
+    /// default: seeded, 35–105° apart.
+    #[arg(long, allow_negative_numbers = true)]
+    sun_gap: Option<f64>,
+    /// The satellite sun's elevation (°; low suns, e.g. 20–45, cast long shadows); default:
+    /// seeded, 55–65°.
+    #[arg(long)]
+    sat_sun_elevation: Option<f64>,
+    /// Which side has cast shadows: both, no-uav (the frames have none), no-satellite.
+    #[arg(long, value_enum, default_value_t = Shadows::Both)]
+    shadows: Shadows,
+    /// The gallery's vegetation against the clip's: same, greener, browner.
+    #[arg(long, value_enum, default_value_t = Season::Same)]
+    season: Season,
+    /// Turn the gallery roofs' hue by this many degrees (the clip's roofs keep theirs).
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    roof_hue: f64,
+    /// The orbit's radius at the first and at the last frame (m); default 200 then 130.
+    #[arg(long, num_args = 2, value_names = ["START", "END"])]
+    orbit_radius: Option<Vec<f64>>,
+}
+
+impl LookArgs {
+    fn apply(self, cfg: SynthConfig) -> SynthConfig {
+        SynthConfig {
+            town: self.town,
+            tile_mpp: self.tile_mpp,
+            tile_px: self.tile_px,
+            sun_gap_deg: self.sun_gap,
+            sat_sun_elevation_deg: self.sat_sun_elevation,
+            shadows: self.shadows,
+            season: self.season,
+            roof_hue_deg: self.roof_hue,
+            orbit_radius_m: self.orbit_radius.map(|r| [r[0], r[1]]),
+            ..cfg
+        }
+    }
+}
+
+/// The appearance suite's seeds to run.
+#[derive(Clone, Copy, Debug, ValueEnum)]
+enum Splits {
+    All,
+    /// Seeds 1–12.
+    Tuning,
+    /// Seeds 13–24.
+    Test,
+}
+
 #[derive(Clone, Copy, Debug, ValueEnum)]
 enum Suite {
     Standard,
+    /// 24 scenes across the appearance gap (grid and suburban towns, suns far apart or shadows
+    /// on one side, season and roof tints, coarse satellites); tuning and test splits.
+    Appearance,
     /// One standard-suite scene against galleries of 25 to 201 tiles: query time per tile.
     GallerySize,
     University1652,
@@ -437,8 +510,9 @@ fn run(cli: Cli) -> Result<()> {
             blur,
             exposure,
             no_xyz,
+            look,
         } => {
-            let cfg = SynthConfig {
+            let cfg = look.apply(SynthConfig {
                 seed,
                 trajectory,
                 frames,
@@ -508,7 +582,7 @@ fn run(cli: Cli) -> Result<()> {
                 top_k,
                 refine,
                 validation,
-                ..LocalizeOptions::default()
+                ..with_matcher(matcher)?
             };
             opts.validate()
                 .map_err(|e| anyhow::anyhow!("--{}", e.replacen('_', "-", 1)))?;
@@ -651,6 +725,7 @@ fn run(cli: Cli) -> Result<()> {
             ablation,
             refine,
             limit,
+            split,
         } => {
             if matches!(engine, Engine::Vggt) {
                 bail!("--engine vggt: bench runs the classical engine");
@@ -661,95 +736,22 @@ fn run(cli: Cli) -> Result<()> {
             let started = web_time::Instant::now();
             let mut summary = serde_json::Value::Null;
             let scenes: Vec<serde_json::Value> = match suite {
-                Suite::Standard => {
-                    let cfgs = crate::bench::standard_suite();
-                    println!("preparing {} scenes in {}", cfgs.len(), cache.display());
-                    let mut log = |p: &crate::bench::Prepared| {
-                        let how = if p.cached { "cached" } else { "generated" };
-                        println!("  {:<28} {how} in {:.2} s", p.name, p.seconds);
-                    };
-                    let cfgs = &cfgs[..limit.unwrap_or(cfgs.len()).min(cfgs.len())];
-                    let prepared = crate::bench::prepare(&cache, cfgs, &mut log)?;
+                Suite::Standard | Suite::Appearance => {
                     let base = LocalizeOptions {
                         refine,
                         ..LocalizeOptions::default()
                     };
-                    let variants = crate::bench::variants(ablation, &base);
-                    println!(
-                        "scene                         variant               R@1   GPE med   HE med  MSR@10  peak agree  conf   time"
-                    );
-                    let rows = crate::bench::run(
-                        &prepared,
-                        &variants,
-                        &gallery::default_cache(),
-                        &mut |r, v| {
-                            let m = r
-                                .score
-                                .as_ref()
-                                .map(|s| metrics::aggregate(std::slice::from_ref(s)));
-                            let f = |k: &str, sub: &str| {
-                                m.as_ref()
-                                    .and_then(|m| m[k][sub].as_f64())
-                                    .map_or("—".into(), |x| format!("{x:.2}"))
-                            };
-                            println!(
-                                "  {:<28}{:<20}{:>5} {:>9} {:>8} {:>7} {:>5} {:>5} {:>5} {:>6.1} s{}",
-                                r.scene,
-                                v.name,
-                                m.as_ref().map_or("—".into(), |m| m["r@1"].to_string()),
-                                f("gpe_m", "median"),
-                                f("he_deg", "median"),
-                                f("msr", "10"),
-                                r.peak.map_or("—".into(), |c| format!("{c:.2}")),
-                                r.agreement.map_or("—".into(), |c| format!("{c:.2}")),
-                                r.confidence.map_or("—".into(), |c| format!("{c:.2}")),
-                                r.seconds,
-                                r.error
-                                    .as_ref()
-                                    .map_or(String::new(), |e| format!("  ({e})")),
-                            );
-                        },
-                    );
-                    let mut table = Vec::new();
-                    for (k, v) in variants.iter().enumerate() {
-                        for (kind, pick) in
-                            [("all", ""), ("orbits", "orbit"), ("flyovers", "flyover")]
-                        {
-                            let scores: Vec<_> = rows
-                                .iter()
-                                .filter(|r| r.variant == k && r.scene.contains(pick))
-                                .filter_map(|r| r.score.clone())
-                                .collect();
-                            let n = rows
-                                .iter()
-                                .filter(|r| r.variant == k && r.scene.contains(pick))
-                                .count();
-                            if n == 0 {
-                                continue;
-                            }
-                            let m = metrics::aggregate(&scores);
-                            println!(
-                                "\n{} — {kind} ({} of {n} scenes scored)",
-                                v.name,
-                                scores.len()
-                            );
-                            print!("{}", metrics::table(&m));
-                            table.push(serde_json::json!({"variant": v.name, "scenes": kind, "scored": scores.len(), "of": n, "metrics": m}));
-                        }
-                    }
-                    let per_scene: Vec<_> = rows
-                        .iter()
-                        .map(|r| serde_json::json!({
-                            "scene": r.scene, "variant": variants[r.variant].name,
-                            "score": r.score.as_ref().map(|s| metrics::aggregate(std::slice::from_ref(s))),
-                            "peak": r.peak, "agreement": r.agreement, "confidence": r.confidence, "seconds": r.seconds, "error": r.error,
-                        }))
-                        .collect();
-                    summary = serde_json::json!({"table": table, "rows": per_scene});
-                    prepared
-                        .into_iter()
-                        .map(|p| serde_json::json!({"name": p.name, "dir": p.dir, "seconds": p.seconds, "cached": p.cached}))
-                        .collect()
+                    let split = match split {
+                        Splits::All => None,
+                        Splits::Tuning => Some(crate::bench::appearance::Split::Tuning),
+                        Splits::Test => Some(crate::bench::appearance::Split::Test),
+                    };
+                    let appearance = matches!(suite, Suite::Appearance);
+                    let (s, scenes) = crate::bench::report::generated_suite(
+                        appearance, &cache, split, limit, ablation, &base,
+                    )?;
+                    summary = s;
+                    scenes
                 }
                 Suite::GallerySize => {
                     let cfg = crate::bench::gallery_size_config();

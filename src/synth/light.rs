@@ -54,16 +54,18 @@ pub fn shadow_surface(w: &World, sun: Vec3) -> Vec<f32> {
     s
 }
 
-/// The satellite orthophoto: albedo lit by the satellite's sun with its shadows, then the
-/// sensor's colour balance, haze and blur. (JPEG compression is applied when tiles are saved.)
+/// The satellite orthophoto: `albedo` (the world's, or the satellite's season of it) lit by the
+/// satellite's sun with its `shadow` surface, then the sensor's colour balance, haze and blur.
+/// (JPEG compression is applied when tiles are saved.)
 pub fn satellite_ortho(
     w: &World,
+    albedo: &[[u8; 3]],
+    shadow: &[f32],
     sun_dir: Vec3,
     balance: [f64; 3],
     haze: f64,
     blur_sigma: f32,
 ) -> RgbImage {
-    let shadow = shadow_surface(w, sun_dir);
     let n = w.n as u32;
     let lambert = sun_dir[2].max(0.0);
     let img = RgbImage::from_fn(n, n, |i, j| {
@@ -73,7 +75,7 @@ pub fn satellite_ortho(
         } else {
             0.45 + 0.55 * lambert
         };
-        let c = w.albedo[k];
+        let c = albedo[k];
         image::Rgb([0, 1, 2].map(|ch| {
             let v = f64::from(c[ch]) * lit * 1.2 * balance[ch];
             (v * (1.0 - haze) + 150.0 * haze).clamp(0.0, 255.0) as u8

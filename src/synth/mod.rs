@@ -1,11 +1,18 @@
 //! Synthetic scenes with exact ground truth: a procedural town ([`world`]), its satellite
 //! gallery (tiles and an XYZ pyramid, with distractors from other seeds), and UAV clips rendered
-//! along an orbit or a flyover ([`render`]), written in the scene format.
+//! along an orbit or a flyover ([`render`]), written in the scene format. The appearance gap
+//! between gallery and clip (suns, shadows, season, roof tints, the satellite's resolution) and
+//! the town's style are options ([`look`], [`world::Town`]).
 
 mod light;
+pub mod look;
 mod noise;
 pub mod render;
+#[cfg(all(test, not(target_arch = "wasm32")))]
+mod tests;
 pub mod world;
+
+pub use world::Town;
 
 use crate::camera::{Camera, Vec3};
 use crate::geo::{self, LatLon};
@@ -26,7 +33,40 @@ pub enum Trajectory {
     Flyover,
 }
 
+/// Which side of the appearance gap has cast shadows.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+#[cfg_attr(not(target_arch = "wasm32"), derive(clap::ValueEnum))]
+pub enum Shadows {
+    /// The UAV frames and the satellite tiles.
+    #[default]
+    Both,
+    /// Only the satellite tiles: the UAV frames are lit without cast shadows.
+    NoUav,
+    /// Only the UAV frames: the satellite tiles have none.
+    NoSatellite,
+}
+
+/// The gallery's vegetation against the clip's (the clip keeps the world's colours).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+#[cfg_attr(not(target_arch = "wasm32"), derive(clap::ValueEnum))]
+pub enum Season {
+    #[default]
+    Same,
+    /// Lusher: grass, trees and fields greener in the gallery.
+    Greener,
+    /// Dry or autumn: grass, trees and fields browner in the gallery.
+    Browner,
+}
+
+fn is_default<T: Default + PartialEq>(t: &T) -> bool {
+    *t == T::default()
+}
+
 /// Everything that shapes a synthetic scene; the same config always gives the same files.
+/// (The appearance options are left out of its JSON at their defaults, so a standard scene's
+/// synth.json config, which the bench cache compares, is what it was before they existed.)
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SynthConfig {
     pub seed: u64,
@@ -55,6 +95,25 @@ pub struct SynthConfig {
     pub noise: f64,
     pub blur_px: f32,
     pub exposure_stops: f64,
+    /// The town's style.
+    #[serde(default, skip_serializing_if = "is_default")]
+    pub town: Town,
+    /// The satellite sun's azimuth minus the UAV sun's (°); `None`: seeded (35–105° apart).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sun_gap_deg: Option<f64>,
+    /// The satellite sun's elevation (°); `None`: seeded (55–65°).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sat_sun_elevation_deg: Option<f64>,
+    #[serde(default, skip_serializing_if = "is_default")]
+    pub shadows: Shadows,
+    #[serde(default, skip_serializing_if = "is_default")]
+    pub season: Season,
+    /// The gallery's roofs' hue turned by this much (°).
+    #[serde(default, skip_serializing_if = "is_default")]
+    pub roof_hue_deg: f64,
+    /// The orbit's radius at the first and last frame (m); `None`: 200 → 130.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub orbit_radius_m: Option<[f64; 2]>,
 }
 
 impl Default for SynthConfig {
@@ -79,6 +138,13 @@ impl Default for SynthConfig {
             noise: 0.0,
             blur_px: 0.0,
             exposure_stops: 0.0,
+            town: Town::Standard,
+            sun_gap_deg: None,
+            sat_sun_elevation_deg: None,
+            shadows: Shadows::Both,
+            season: Season::Same,
+            roof_hue_deg: 0.0,
+            orbit_radius_m: None,
         }
     }
 }
@@ -155,6 +221,29 @@ impl SynthConfig {
             field: "lat/lon",
             problem: e.to_string(),
         })?;
+        self.check_look()
+    }
+
+    fn check_look(&self) -> Result<(), SynthError> {
+        let bad = |field, problem: String| Err(SynthError::Config { field, problem });
+        if !self.sun_gap_deg.unwrap_or(0.0).is_finite() || !self.roof_hue_deg.is_finite() {
+            return bad("sun_gap_deg/roof_hue_deg", "must be finite".into());
+        }
+        if let Some(e) = self
+            .sat_sun_elevation_deg
+            .filter(|e| !(5.0..=90.0).contains(e))
+        {
+            return bad("sat_sun_elevation_deg", format!("{e} is not in [5, 90]"));
+        }
+        if let Some(r) = self
+            .orbit_radius_m
+            .filter(|r| r.iter().any(|r| !(20.0..=2000.0).contains(r)))
+        {
+            return bad(
+                "orbit_radius_m",
+                format!("{r:?} is not within [20, 2000] m"),
+            );
+        }
         Ok(())
     }
 }
@@ -194,22 +283,21 @@ pub fn generate_files(cfg: &SynthConfig) -> Result<(Synthesized, Files), SynthEr
         *t = now();
     };
     let origin = LatLon::new(cfg.lat, cfg.lon);
-    let world = World::generate(cfg.seed, cfg.size_m, cfg.cell_m);
+    let world = World::generate_town(cfg.seed, cfg.size_m, cfg.cell_m, cfg.town);
     lap("world", &mut t);
-    let sat_sun = light::sun(
-        135.0 + 30.0 * noise::hash(cfg.seed, 1, 1),
-        55.0 + 10.0 * noise::hash(cfg.seed, 1, 2),
-    );
-    let ortho = light::satellite_ortho(&world, sat_sun, [1.04, 1.0, 0.93], 0.06, 0.7);
+    let (uav_deg, sat_deg) = look::sun_angles(cfg);
+    let sat_sun = light::sun(sat_deg[0], sat_deg[1]);
+    let ortho = satellite_look(&world, cfg, sat_sun);
     lap("satellite look", &mut t);
     let mut tiles = write_tiles(&ortho, &world, cfg, origin, "", [0.0, 0.0], out)?;
     for k in 0..cfg.distractors {
-        let other = World::generate(
+        let other = World::generate_town(
             cfg.seed.wrapping_add(1000 * (k as u64 + 1)),
             (cfg.size_m / 2.0).max(f64::from(cfg.tile_px) * cfg.tile_mpp * 1.8),
             cfg.cell_m,
+            cfg.town,
         );
-        let o = light::satellite_ortho(&other, sat_sun, [1.04, 1.0, 0.93], 0.06, 0.7);
+        let o = satellite_look(&other, cfg, sat_sun);
         let shift = [3000.0 * (k as f64 + 1.0), -1500.0];
         tiles.extend(write_tiles(
             &o,
@@ -225,11 +313,8 @@ pub fn generate_files(cfg: &SynthConfig) -> Result<(Synthesized, Files), SynthEr
 
     let cameras = trajectory(&world, cfg);
     let pyr = render::MaxPyramid::new(&world);
-    let uav_sun = light::sun(
-        200.0 + 40.0 * noise::hash(cfg.seed, 2, 1),
-        40.0 + 15.0 * noise::hash(cfg.seed, 2, 2),
-    );
-    let shadow = light::shadow_surface(&world, uav_sun);
+    let uav_sun = light::sun(uav_deg[0], uav_deg[1]);
+    let shadow = look::shadows(&world, uav_sun, cfg.shadows.cast().0);
     let light = render::Light {
         sun: uav_sun,
         shadow: &shadow,
@@ -281,7 +366,12 @@ pub fn generate_files(cfg: &SynthConfig) -> Result<(Synthesized, Files), SynthEr
         })
         .collect();
     let name = format!(
-        "town-{:04}-{}",
+        "{}-{:04}-{}",
+        match cfg.town {
+            Town::Standard => "town",
+            Town::Grid => "grid",
+            Town::Suburb => "suburb",
+        },
         cfg.seed,
         match cfg.trajectory {
             Trajectory::Orbit => "orbit",
@@ -351,7 +441,10 @@ pub fn generate_files(cfg: &SynthConfig) -> Result<(Synthesized, Files), SynthEr
     let truth_file = serde_json::json!({
         "config": cfg,
         "origin": origin,
-        "world": {"size_m": world.size_m(), "cell_m": world.cell_m, "frame": "east/north/up metres from origin"},
+        "world": {"size_m": world.size_m(), "cell_m": world.cell_m, "frame": "east/north/up metres from origin",
+            "town": cfg.town, "grid_angle_deg": world.angle.to_degrees(), "block_pitch_m": [world.pitch_m.0, world.pitch_m.1]},
+        "suns": {"uav": {"azimuth_deg": uav_deg[0], "elevation_deg": uav_deg[1]},
+            "satellite": {"azimuth_deg": sat_deg[0], "elevation_deg": sat_deg[1]}},
         "cameras": cameras.iter().map(|c| serde_json::json!({
             "K": c.k(), "center": c.center, "right": c.right, "down": c.down, "forward": c.forward,
         })).collect::<Vec<_>>(),
@@ -371,6 +464,15 @@ pub fn generate_files(cfg: &SynthConfig) -> Result<(Synthesized, Files), SynthEr
         timings,
     };
     Ok((s, files))
+}
+
+/// The satellite orthophoto of `w`: the gallery's season and roof tints, lit by the satellite's
+/// sun, with its cast shadows unless the config leaves them out.
+fn satellite_look(w: &World, cfg: &SynthConfig, sun: Vec3) -> RgbImage {
+    let albedo = look::satellite_albedo(w, cfg.season, cfg.roof_hue_deg);
+    let shadow = look::shadows(w, sun, cfg.shadows.cast().1);
+    let albedo = albedo.as_deref().unwrap_or(&w.albedo);
+    light::satellite_ortho(w, albedo, &shadow, sun, [1.04, 1.0, 0.93], 0.06, 0.7)
 }
 
 fn write(out: &mut Files, rel: &str, bytes: Vec<u8>) {
@@ -411,6 +513,25 @@ fn ortho_at(ortho: &RgbImage, w: &World, x: f64, y: f64) -> [u8; 3] {
     })
 }
 
+/// The ortho image over a square pixel of side `px_m` (m) centred at (x, y): the bilinear sample
+/// at its centre when the pixel is no larger than a cell, else the mean of k × k bilinear samples
+/// spread over it (a box filter: a coarser satellite resampled from the world's cells).
+fn ortho_px(ortho: &RgbImage, w: &World, x: f64, y: f64, px_m: f64) -> [u8; 3] {
+    let k = (px_m / w.cell_m - 1e-9).ceil().max(1.0) as usize;
+    if k == 1 {
+        return ortho_at(ortho, w, x, y);
+    }
+    let mut sum = [0.0f64; 3];
+    for j in 0..k {
+        for i in 0..k {
+            let off = |q: usize| ((q as f64 + 0.5) / k as f64 - 0.5) * px_m;
+            let p = ortho_at(ortho, w, x + off(i), y - off(j));
+            (0..3).for_each(|c| sum[c] += f64::from(p[c]));
+        }
+    }
+    sum.map(|v| (v / (k * k) as f64).round() as u8)
+}
+
 /// North-up tiles on a grid with a quarter-tile overlap, centred on the world; `shift` (m) moves
 /// their stated positions (distractors are placed away from the true site).
 fn write_tiles(
@@ -434,7 +555,7 @@ fn write_tiles(
             let img = RgbImage::from_fn(cfg.tile_px, cfg.tile_px, |a, b| {
                 let x = cx + (f64::from(a) + 0.5 - t) * cfg.tile_mpp;
                 let y = cy - (f64::from(b) + 0.5 - t) * cfg.tile_mpp;
-                image::Rgb(ortho_at(ortho, w, x, y))
+                image::Rgb(ortho_px(ortho, w, x, y, cfg.tile_mpp))
             });
             let id = format!("{prefix}s{}_{r:02}_{c:02}", w.seed);
             let rel = format!("gallery/{id}.jpg");
@@ -500,7 +621,7 @@ fn write_xyz(
                             + k(c01) * (1.0 - u) * v
                             + k(c11) * u * v
                     };
-                    image::Rgb(ortho_at(ortho, w, l(|c| c.0), l(|c| c.1)))
+                    image::Rgb(ortho_px(ortho, w, l(|c| c.0), l(|c| c.1), cfg.tile_mpp))
                 });
                 save_jpeg(out, &img, &format!("xyz/{z}/{tx}/{ty}.jpg"), 85)?;
             }
@@ -554,7 +675,8 @@ fn trajectory(w: &World, cfg: &SynthConfig) -> Vec<Camera> {
                 .map(|k| {
                     let s = k as f64 / (n - 1) as f64;
                     let ang = (start + 360.0 * k as f64 / n as f64).to_radians();
-                    let radius = lerp(200.0, 130.0, s);
+                    let [r0, r1] = cfg.orbit_radius_m.unwrap_or([200.0, 130.0]);
+                    let radius = lerp(r0, r1, s);
                     let alt = lerp(cfg.alt_start_m, cfg.alt_end_m, s);
                     let c = [
                         target.0 + radius * ang.sin(),

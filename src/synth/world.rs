@@ -3,7 +3,11 @@
 //!
 //! Every cell is a pure function of its position and the seed: a road grid rotated off the axes,
 //! blocks of buildings (rectangles, L-shapes, courtyards, 4–60 m, textured roofs with clutter),
-//! parking lots with cars, parks with trees, fields and a river.
+//! parking lots with cars, parks with trees, fields and a river. Two other town styles
+//! ([`Town`], drawn in [`towns`]) share its streets: a regular grid of near-identical blocks and a
+//! suburb of low houses with gardens along curving streets.
+
+mod towns;
 
 use super::noise::{fbm, hash};
 use rand::Rng;
@@ -25,6 +29,24 @@ pub enum Material {
     Clutter,
     Car,
     Tree,
+    /// A sloped house roof (its steps are drawn in the roof's colour, not as a wall).
+    PitchedRoof,
+}
+
+/// The style of a town.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+#[cfg_attr(not(target_arch = "wasm32"), derive(clap::ValueEnum))]
+pub enum Town {
+    /// Irregular blocks of mixed buildings, parking, parks, plazas and fields, and a river.
+    #[default]
+    Standard,
+    /// A regular street grid of near-identical blocks (one template of flat-roofed buildings;
+    /// a small roof tint, trees and rooftop units differ), a few parks, fields at the edge; no river.
+    Grid,
+    /// Low houses with pitched roofs, gardens, hedges, driveways and pools, along curving
+    /// (warped-grid) streets; no river.
+    Suburb,
 }
 
 /// The generated world.
@@ -44,12 +66,17 @@ pub struct World {
     pub walls: Vec<[u8; 3]>,
     /// The road grid's rotation (rad): building walls run along it.
     pub angle: f64,
+    /// The street grid's period (m) along its two axes, (cos, sin)·angle and its normal (in the
+    /// suburb, the period of the grid before its streets are warped).
+    pub pitch_m: (f64, f64),
+    pub town: Town,
     /// Centre (x, y) and height of every building.
     pub building_tops: Vec<(f64, f64, f64)>,
 }
 
 /// The layout drawn once from the seed.
 struct Layout {
+    town: Town,
     angle: f64,
     spacing: (f64, f64),
     offset: (f64, f64),
@@ -68,14 +95,21 @@ struct Cell {
 }
 
 impl World {
-    /// Generates a `size_m` square world at `cell_m` metres per cell.
+    /// Generates a `size_m` square standard town at `cell_m` metres per cell.
     pub fn generate(seed: u64, size_m: f64, cell_m: f64) -> World {
+        World::generate_town(seed, size_m, cell_m, Town::Standard)
+    }
+
+    /// Generates a `size_m` square town of style `town` at `cell_m` metres per cell.
+    pub fn generate_town(seed: u64, size_m: f64, cell_m: f64, town: Town) -> World {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let lay = Layout {
+            town,
             angle: rng.random_range(12.0f64..38.0).to_radians(),
             spacing: (rng.random_range(72.0..105.0), rng.random_range(64.0..95.0)),
             offset: (rng.random_range(0.0..60.0), rng.random_range(0.0..60.0)),
-            road_w: rng.random_range(8.0..12.0),
+            // The suburb's streets are narrower (the draw is the same, so the layout is too).
+            road_w: rng.random_range(8.0..12.0) * if town == Town::Suburb { 0.7 } else { 1.0 },
             river_angle: rng.random_range(-30.0f64..30.0).to_radians(),
             river_offset: rng.random_range(0.28..0.42)
                 * size_m
@@ -95,6 +129,8 @@ impl World {
             building: vec![0; n * n],
             walls: Vec::new(),
             angle: lay.angle,
+            pitch_m: lay.spacing,
+            town,
             building_tops: Vec::new(),
         };
         let mut ids = std::collections::HashMap::new();
@@ -117,7 +153,7 @@ impl World {
         let mut tops = vec![(0.0f64, 0.0f64, 0.0f64, 0usize); ids.len()];
         for k in 0..n * n {
             let b = w.building[k];
-            if b > 0 && w.material[k] == Material::Roof {
+            if b > 0 && matches!(w.material[k], Material::Roof | Material::PitchedRoof) {
                 let t = &mut tops[b as usize - 1];
                 t.0 += (k % n) as f64;
                 t.1 += (k / n) as f64;
@@ -175,8 +211,7 @@ impl World {
 /// Everything at one point of the world.
 fn sample(seed: u64, l: &Layout, x: f64, y: f64, size: f64) -> Cell {
     let (ca, sa) = (l.angle.cos(), l.angle.sin());
-    let u = x * ca + y * sa;
-    let v = -x * sa + y * ca;
+    let (u, v) = towns::warp(seed, l.town, x * ca + y * sa, -x * sa + y * ca);
     let (su, sv) = l.spacing;
     let (pu, pv) = (u + l.offset.0 + 10.0 * size, v + l.offset.1 + 10.0 * size);
     let (bu, bv) = ((pu / su).floor() as i64, (pv / sv).floor() as i64);
@@ -193,7 +228,8 @@ fn sample(seed: u64, l: &Layout, x: f64, y: f64, size: f64) -> Cell {
     let road_dv = rv.min(sv - rv);
     let hw = l.road_w / 2.0;
     let on_road = road_du < hw || road_dv < hw;
-    if across.abs() < l.river_w / 2.0 && !on_road {
+    let river = l.town == Town::Standard;
+    if river && across.abs() < l.river_w / 2.0 && !on_road {
         let ripple = 8.0 * (x * 1.7 + y * 0.9).sin() * n2;
         return Cell {
             h: -0.5,
@@ -202,7 +238,7 @@ fn sample(seed: u64, l: &Layout, x: f64, y: f64, size: f64) -> Cell {
             building: 0,
         };
     }
-    if across.abs() < l.river_w / 2.0 + 3.0 && !on_road {
+    if river && across.abs() < l.river_w / 2.0 + 3.0 && !on_road {
         return Cell {
             h: 0.0,
             mat: Material::Sidewalk,
@@ -255,8 +291,22 @@ fn sample(seed: u64, l: &Layout, x: f64, y: f64, size: f64) -> Cell {
     if dist > 0.85 && r < 0.5 {
         return field(seed, key, x, y, n1);
     }
+    let block = towns::Block {
+        key,
+        r,
+        a,
+        b,
+        bw,
+        bh,
+    };
+    match l.town {
+        Town::Standard => {}
+        Town::Grid => return towns::grid_block(seed, &block, x, y, n1, n2),
+        Town::Suburb => return towns::suburb_block(seed, &block, x, y, n1, n2),
+    }
+    let centre = 1.0 - ((x * x + y * y).sqrt() / 350.0).min(1.0);
     match r {
-        r if r < 0.58 => buildings(seed, key, a, b, bw, bh, x, y, n1, n2)
+        r if r < 0.58 => buildings(seed, key, a, b, bw, bh, centre, n1, n2)
             .unwrap_or_else(|| ground(seed, x, y, n1, n2, true)),
         r if r < 0.7 => parking(seed, key, a, b, bw, bh, n1),
         r if r < 0.84 => park(seed, x, y, n1, n2),
@@ -404,7 +454,8 @@ fn parking(seed: u64, key: u32, a: f64, b: f64, bw: f64, bh: f64, n1: f64) -> Ce
     }
 }
 
-/// Buildings on lots of a block: rectangles, L-shapes and courtyards.
+/// Buildings on lots of a block: rectangles, L-shapes and courtyards; `centre` (0–1, 1 at the
+/// town's centre) raises them.
 #[allow(clippy::too_many_arguments)]
 fn buildings(
     seed: u64,
@@ -413,8 +464,7 @@ fn buildings(
     b: f64,
     bw: f64,
     bh: f64,
-    x: f64,
-    y: f64,
+    centre: f64,
     n1: f64,
     n2: f64,
 ) -> Option<Cell> {
@@ -449,7 +499,6 @@ fn buildings(
     if !inside {
         return None;
     }
-    let centre = 1.0 - ((x * x + y * y).sqrt() / 350.0).min(1.0);
     let height = 4.0 + 56.0 * (h_r(0xb7).powf(2.0) * (0.35 + 0.65 * centre)).min(1.0);
     let height = ((height / 3.2).round() * 3.2).clamp(4.0, 60.0);
     let id = lot as u32 | 1;
