@@ -582,7 +582,7 @@ fn run(cli: Cli) -> Result<()> {
                 top_k,
                 refine,
                 validation,
-                ..with_matcher(matcher)?
+                ..LocalizeOptions::default()
             };
             opts.validate()
                 .map_err(|e| anyhow::anyhow!("--{}", e.replacen('_', "-", 1)))?;
