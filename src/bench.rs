@@ -7,7 +7,7 @@
 pub mod appearance;
 pub mod report;
 
-use crate::localize::{LocalizeOptions, Validation, groundwork, localize};
+use crate::localize::{LocalizeOptions, Matcher, Validation, groundwork, localize};
 use crate::metrics::SceneScore;
 use crate::pipeline;
 use crate::reconstruct::ClassicalEngine;
@@ -130,6 +130,14 @@ pub fn variants(ablation: bool, base: &LocalizeOptions) -> Vec<Variant> {
         }));
     }
     out.push(v("every point".into(), &|o| o.near_heights = f64::INFINITY));
+    // The matchers, where XFeat's weights are loaded.
+    if base.learned.is_some() {
+        for m in [Matcher::Correlation, Matcher::Learned, Matcher::Both] {
+            out.push(v(format!("matcher {m:?}").to_lowercase(), &|o| {
+                o.matcher = m
+            }));
+        }
+    }
     out
 }
 

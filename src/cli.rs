@@ -1,6 +1,6 @@
 //! The `uavloc` command line (native only).
 
-use crate::localize::{LocalizeOptions, Validation};
+use crate::localize::{LocalizeOptions, Matcher, Validation};
 use crate::reconstruct::{AnyEngine, ClassicalEngine, export};
 use crate::synth::{self, Season, Shadows, SynthConfig, Town, Trajectory};
 use crate::{gallery, pipeline};
@@ -111,6 +111,10 @@ enum Command {
         refine: usize,
         #[arg(long, value_enum, default_value_t = Validation::Both)]
         validation: Validation,
+        /// BEV-to-tile alignment: correlation (no weights), learned (XFeat matches and RANSAC)
+        /// or both; the learned matcher needs XFeat's weights (`bash scripts/models.sh`).
+        #[arg(long, value_enum, default_value_t = Matcher::Correlation)]
+        matcher: Matcher,
         /// Ignore the scene's field of view and estimate the focal length.
         #[arg(long)]
         no_fov: bool,
@@ -174,6 +178,10 @@ enum Command {
         /// The appearance suite's seeds: all, tuning (1–12) or test (13–24).
         #[arg(long, value_enum, default_value_t = Splits::All)]
         split: Splits,
+        /// The method's BEV-to-tile matcher; with --ablation, rows for each matcher are added
+        /// when XFeat's weights load.
+        #[arg(long, value_enum, default_value_t = Matcher::Correlation)]
+        matcher: Matcher,
     },
     /// Run a small burn computation on a compute backend, check its numbers and print the
     /// adapter it ran on.
@@ -407,6 +415,28 @@ fn device_of(backend: Backend) -> Result<(burn::tensor::Device, String)> {
     })
 }
 
+/// The method's options with `matcher`, its XFeat network loaded (on the CPU backend) when it
+/// needs one: a missing or bad weights file names itself and says how to get it.
+fn with_matcher(matcher: Matcher) -> Result<LocalizeOptions> {
+    let learned = match matcher {
+        Matcher::Correlation => None,
+        Matcher::Learned | Matcher::Both => {
+            let path = crate::xfeat::weights::default_weights_path();
+            let (x, _) = crate::xfeat::XFeat::load(&path, &gpu::cpu()).map_err(|e| {
+                anyhow::anyhow!("--matcher {matcher:?}: {e}; {}", crate::xfeat::WEIGHTS_HINT)
+            })?;
+            Some(std::sync::Arc::new(
+                crate::localize::matcher::learned::Learned::new(x),
+            ))
+        }
+    };
+    Ok(LocalizeOptions {
+        matcher,
+        learned,
+        ..LocalizeOptions::default()
+    })
+}
+
 /// The largest weights file read (VGGT-1B's is 5 GB).
 const MAX_WEIGHTS_BYTES: u64 = 8 << 30;
 
@@ -563,6 +593,7 @@ fn run(cli: Cli) -> Result<()> {
             top_k,
             refine,
             validation,
+            matcher,
             no_fov,
             weights,
             vggt_config,
@@ -582,7 +613,7 @@ fn run(cli: Cli) -> Result<()> {
                 top_k,
                 refine,
                 validation,
-                ..LocalizeOptions::default()
+                ..with_matcher(matcher)?
             };
             opts.validate()
                 .map_err(|e| anyhow::anyhow!("--{}", e.replacen('_', "-", 1)))?;
@@ -726,6 +757,7 @@ fn run(cli: Cli) -> Result<()> {
             refine,
             limit,
             split,
+            matcher,
         } => {
             if matches!(engine, Engine::Vggt) {
                 bail!("--engine vggt: bench runs the classical engine");
@@ -737,10 +769,16 @@ fn run(cli: Cli) -> Result<()> {
             let mut summary = serde_json::Value::Null;
             let scenes: Vec<serde_json::Value> = match suite {
                 Suite::Standard | Suite::Appearance => {
-                    let base = LocalizeOptions {
+                    let mut base = LocalizeOptions {
                         refine,
-                        ..LocalizeOptions::default()
+                        ..with_matcher(matcher)?
                     };
+                    if ablation && base.learned.is_none() {
+                        match with_matcher(Matcher::Learned) {
+                            Ok(o) => base.learned = o.learned,
+                            Err(e) => println!("no matcher rows in the ablation: {e}"),
+                        }
+                    }
                     let split = match split {
                         Splits::All => None,
                         Splits::Tuning => Some(crate::bench::appearance::Split::Tuning),

@@ -49,6 +49,22 @@ pub struct LocalizeOptions {
     /// (1: the validation's choice alone).
     pub contenders: usize,
     pub seed: u64,
+    /// How a candidate tile is aligned with the BEV.
+    pub matcher: Matcher,
+    /// The learned matcher's network, for [`Matcher::Learned`] and [`Matcher::Both`].
+    pub learned: Option<std::sync::Arc<matcher::learned::Learned>>,
+}
+
+/// The BEV-to-tile alignment: the correlation matcher ([`matcher::align`]: heading and scale
+/// hypotheses, masked NCC of gradients), the learned one ([`matcher::learned`]: XFeat matches
+/// and RANSAC, the placement then scored by the same NCC without search), or both (the learned
+/// placement where its matches agree, the correlation's otherwise).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(not(target_arch = "wasm32"), derive(clap::ValueEnum))]
+pub enum Matcher {
+    Correlation,
+    Learned,
+    Both,
 }
 
 impl Default for LocalizeOptions {
@@ -62,6 +78,8 @@ impl Default for LocalizeOptions {
             near_heights: 2.5,
             contenders: 3,
             seed: 11,
+            matcher: Matcher::Correlation,
+            learned: None,
         }
     }
 }
@@ -78,6 +96,13 @@ impl LocalizeOptions {
         }
         if self.refine > 3 {
             return Err(format!("refine {}: at most 3 iterations", self.refine));
+        }
+        if self.matcher != Matcher::Correlation && self.learned.is_none() {
+            return Err(format!(
+                "matcher {:?}: the XFeat weights are not loaded ({})",
+                self.matcher,
+                crate::xfeat::WEIGHTS_HINT
+            ));
         }
         Ok(())
     }
@@ -331,6 +356,7 @@ pub fn localize(
     // The last round: a refinement round aligns its candidates again, starting from where they
     // were, and keeps it if it aligns nothing itself.
     let mut previous: Option<Round> = None;
+    let aligner = Aligner::new(o);
     loop {
         let ranking = evidence::rank(&best.iter().map(|b| b.0).collect::<Vec<_>>());
         let top: Vec<usize> = ranking.iter().take(o.top_k).map(|r| r.0).collect();
@@ -371,8 +397,8 @@ pub fn localize(
                 .find(|c| c.0.tile == i)
                 .and_then(|(c, f)| Some((c.alignment?, *f)));
             align_candidate(
-                &points, &plane, &centroid, &towards, i, &tiles[i], m, cell, best[i].0, &frame,
-                from,
+                &aligner, &points, &plane, &centroid, &towards, i, &tiles[i], m, cell, best[i].0,
+                &frame, from,
             )
         });
         let mut cands = agreeing_hypotheses(aligned, tiles, o.top_k);
@@ -460,8 +486,8 @@ pub fn localize(
                     };
                     let m = cands[k].0.meters_per_unit;
                     let (c2, f2) = align_candidate(
-                        pts, &plane, &centroid, &towards, i, &tiles[i], m, cell, best[i].0, &frame,
-                        None,
+                        &aligner, pts, &plane, &centroid, &towards, i, &tiles[i], m, cell,
+                        best[i].0, &frame, None,
                     );
                     placement(&c2, &f2, tiles, g0.center)
                 },
@@ -829,7 +855,107 @@ fn first_round_jobs(
 /// in full tile pixels. An `earlier` alignment of the tile (with the frame of its BEV) starts
 /// the matcher from there as well.
 #[allow(clippy::too_many_arguments)]
+/// Aligns candidates with the configured matcher, keeping the learned features it computed:
+/// a tile's are the same for every altitude hypothesis, a BEV's for every tile.
+struct Aligner<'a> {
+    matcher: Matcher,
+    learned: Option<&'a matcher::learned::Learned>,
+    tiles: Features<(usize, u32)>,
+    bevs: Features<(usize, usize, u64, u32, [u64; 3])>,
+}
+
+type Features<K> = std::sync::Mutex<
+    std::collections::HashMap<K, Option<std::sync::Arc<Vec<crate::xfeat::Features>>>>,
+>;
+
+/// The value under `key`, computed (outside the lock) when it is not there yet.
+fn cached<K: std::hash::Hash + Eq + Clone>(
+    map: &Features<K>,
+    key: K,
+    make: impl FnOnce() -> Option<Vec<crate::xfeat::Features>>,
+) -> Option<std::sync::Arc<Vec<crate::xfeat::Features>>> {
+    if let Some(v) = map.lock().expect("not poisoned").get(&key) {
+        return v.clone();
+    }
+    let v = make().map(std::sync::Arc::new);
+    map.lock().expect("not poisoned").insert(key, v.clone());
+    v
+}
+
+impl<'a> Aligner<'a> {
+    fn new(o: &'a LocalizeOptions) -> Self {
+        Self {
+            matcher: o.matcher,
+            learned: o.learned.as_deref(),
+            tiles: Default::default(),
+            bevs: Default::default(),
+        }
+    }
+
+    /// The alignment of a BEV raster `r` (drawn from `points` in `frame`) with tile `i` shrunk
+    /// by `ka` (`small`).
+    fn align(
+        &self,
+        r: &Raster,
+        small: &RgbImage,
+        hint: Option<Similarity2>,
+        (i, ka): (usize, u32),
+        (points, frame): (&[Point], &BevFrame),
+    ) -> Option<Alignment> {
+        let learned = self
+            .learned
+            .filter(|_| self.matcher != Matcher::Correlation);
+        let Some(l) = learned else {
+            return matcher::align(r, small, hint);
+        };
+        let bev_key = (
+            points.as_ptr() as usize,
+            points.len(),
+            frame.cell.to_bits(),
+            frame.width,
+            [
+                frame.north.x.to_bits(),
+                frame.north.y.to_bits(),
+                frame.north.z.to_bits(),
+            ],
+        );
+        let bev = cached(&self.bevs, bev_key, || l.bev_features(r).ok());
+        let tile = cached(&self.tiles, (i, ka), || {
+            l.features(small).ok().map(|f| vec![f])
+        });
+        let placed = bev
+            .zip(tile)
+            .and_then(|(b, t)| matcher::learned::place(&b, &t[0], LEARNED_SCALES));
+        let found = placed.and_then(|m| {
+            let a = matcher::verify(r, small, m.fit.sim)?;
+            Some(Alignment {
+                inliers: m.fit.inliers.len(),
+                ..a
+            })
+        });
+        if std::env::var_os("UAVLOC_DEBUG_LEARNED").is_some() {
+            eprintln!(
+                "learned tile {i} ka {ka}: {:?}",
+                found.map(|a| (a.inliers, a.peak))
+            );
+        }
+        match self.matcher {
+            Matcher::Both if found.is_none_or(|a| a.inliers < MIN_INLIERS) => {
+                matcher::align(r, small, hint)
+            }
+            _ => found,
+        }
+    }
+}
+
+/// Tile pixels per BEV pixel the learned matcher accepts (the correlation matcher's range).
+const LEARNED_SCALES: (f64, f64) = (0.75, 1.34);
+/// Matches agreeing on a placement for the combined matcher to take the learned one.
+const MIN_INLIERS: usize = 12;
+
+#[allow(clippy::too_many_arguments)]
 fn align_candidate(
+    aligner: &Aligner,
     points: &[crate::reconstruct::Point],
     plane: &ground::Plane,
     centroid: &Vector3<f64>,
@@ -872,11 +998,13 @@ fn align_candidate(
                     ..s
                 }
             });
-            let a = matcher::align(&r, &small, hint).map(|a| Alignment {
-                scale: a.scale * f,
-                t: a.t.map(|v| v * f),
-                ..a
-            });
+            let a = aligner
+                .align(&r, &small, hint, (i, ka), (points, &frame))
+                .map(|a| Alignment {
+                    scale: a.scale * f,
+                    t: a.t.map(|v| v * f),
+                    ..a
+                });
             (a, frame)
         }
         None => (
@@ -918,6 +1046,7 @@ mod tests {
             t: [40.0, -25.0],
             peak: 0.5,
             valid_overlap_px: 0,
+            inliers: 0,
         };
         let carried = carry(&a, &from, &to);
         for px in [[10.0, 20.0], [150.0, 30.0], [80.0, 190.0]] {

@@ -35,6 +35,8 @@ pub struct Alignment {
     pub peak: f32,
     /// Valid BEV pixels that land inside the tile.
     pub valid_overlap_px: usize,
+    /// Matched local features that agree on this placement (0 for the correlation matcher).
+    pub inliers: usize,
 }
 
 /// Tile side (pixels) of the final level; the spectrum/first refinement level and the
@@ -69,6 +71,35 @@ pub fn align(bev: &Raster, tile: &RgbImage, hint: Option<Similarity2>) -> Option
         t: sim.t,
         peak: peak as f32,
         valid_overlap_px: overlap(bev, bev.checked_mask()?, tile, &sim),
+        inliers: 0,
+    })
+}
+
+/// Scores a placement found elsewhere (the learned matcher's): the same Gauss–Newton refinement
+/// and fine-level NCC as [`align`]'s winner gets, but no search, so the correlation judges that
+/// placement and cannot move it to a better-correlated one a grid period away.
+pub fn verify(bev: &Raster, tile: &RgbImage, at: Similarity2) -> Option<Alignment> {
+    let mut fft = FftPlanner::<f32>::new();
+    let pair = Pair::new(bev, tile, &mut fft)?;
+    let start = Sim {
+        theta: at.theta,
+        scale: at.scale,
+        t: at.t,
+    };
+    let sim = refine(&pair.mid, start, 20)?;
+    let sim = refine(&pair.fine, sim, 8)?;
+    let peak = ncc(&pair.fine, &sim)?;
+    let sim = Sim {
+        theta: sim.theta.rem_euclid(2.0 * PI),
+        ..sim
+    };
+    Some(Alignment {
+        theta: sim.theta,
+        scale: sim.scale,
+        t: sim.t,
+        peak: peak as f32,
+        valid_overlap_px: overlap(bev, bev.checked_mask()?, tile, &sim),
+        inliers: 0,
     })
 }
 

@@ -7,8 +7,9 @@
 pub mod align;
 pub mod descriptor;
 pub mod keypoints;
+pub mod learned;
 
-pub use align::{Alignment, align};
+pub use align::{Alignment, align, verify};
 pub use descriptor::{FeatureMap, features, pool, query_descriptors, similarity, tile_descriptor};
 
 use image::RgbImage;
