@@ -4,6 +4,8 @@
 # playwright-core, screenshot in out/e2e/app.png).
 source "$(dirname "$0")/setup.sh"
 t_all=$SECONDS
+# The learned features' parity tests fail, rather than skip, without their weights.
+export UAVLOC_REQUIRE_MODELS=1
 step "cargo fmt --check" cargo fmt --check
 step "cargo clippy (native, warnings are errors)" cargo clippy --all-targets -- -D warnings
 step "cargo test (native)" cargo test
