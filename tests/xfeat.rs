@@ -368,9 +368,22 @@ fn bench_xfeat() {
         let first = times[0];
         let mut warm = times[1..].to_vec();
         warm.sort_by(f64::total_cmp);
+        // where the time goes: network (+ heatmap, normalisation, the one read), then the CPU
+        let (mut t_net, mut t_sel) = (f64::INFINITY, f64::INFINITY);
+        for _ in 0..3 {
+            let t = std::time::Instant::now();
+            let p = net.preprocess(img.clone()).expect("preprocess");
+            let packed = uavloc::xfeat::detect::pack(&net.forward(p.image).expect("forward"));
+            let values = packed.try_into_vec_as::<f32>().expect("read");
+            let t1 = std::time::Instant::now();
+            uavloc::xfeat::detect::select(&values, p.geometry, &opts);
+            t_net = t_net.min((t1 - t).as_secs_f64() * 1e3);
+            t_sel = t_sel.min(t1.elapsed().as_secs_f64() * 1e3);
+        }
         println!(
             "xfeat detect_and_compute {w}x{h} (top_k {}, {n} keypoints, {threads} threads): \
-             first {:.1} ms, median {:.1} ms, best {:.1} ms",
+             first {:.1} ms, median {:.1} ms, best {:.1} ms (best network + read {t_net:.1} ms, \
+             selection {t_sel:.1} ms)",
             opts.top_k,
             first,
             warm[warm.len() / 2],

@@ -36,7 +36,7 @@ pub struct Options {
     /// prunes only above 1536 points: the fixture's `noprune` case).
     pub prune: bool,
     /// Pruning keeps points with matchability above `1 - width_confidence`.
-    pub width_confidence: f32,
+    pub width_confidence: f64,
 }
 
 impl Default for Options {
@@ -360,7 +360,8 @@ impl LighterGlue {
     async fn prune(&self, side: Side, layer: usize) -> Result<Side, XfeatError> {
         let p = sigmoid(self.assign[layer].matchability.forward(side.desc.clone()));
         let p = read(p).await?;
-        let th = 1.0 - self.options.width_confidence;
+        // `scores > (1 - width_confidence)`: a Python float, compared in f32
+        let th = (1.0 - self.options.width_confidence) as f32;
         let keep: Vec<usize> = (0..p.len()).filter(|&i| p[i] > th).collect();
         if keep.len() == p.len() {
             return Ok(side);
