@@ -3,6 +3,10 @@
 //! beside the crate, else `/work/shared` (the same search as tests/vggt.rs). Its absolute path
 //! is exported as `UAVLOC_VGGT_FIXTURE`; when it is absent nothing is exported, and only that
 //! test fails to compile, with a message saying what to set.
+//!
+//! It also copies the XFeat weights (`${UAVLOC_MODELS:-~/.cache/uavloc/models}/xfeat/xfeat.pt`,
+//! installed by scripts/models.sh) to `$OUT_DIR/xfeat.pt` for tests/web_xfeat.rs, or writes an
+//! empty file there when they are not installed (that test then skips).
 
 use std::path::PathBuf;
 
@@ -29,5 +33,30 @@ fn main() {
         None => candidates
             .iter()
             .for_each(|d| println!("cargo:rerun-if-changed={}", d.display())),
+    }
+    xfeat_weights();
+}
+
+fn xfeat_weights() {
+    println!("cargo:rerun-if-env-changed=UAVLOC_MODELS");
+    let models = std::env::var_os("UAVLOC_MODELS")
+        .map(PathBuf::from)
+        .or_else(|| {
+            std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cache/uavloc/models"))
+        });
+    let Some(out) = std::env::var_os("OUT_DIR").map(|d| PathBuf::from(d).join("xfeat.pt")) else {
+        return;
+    };
+    let src = models.map(|m| m.join("xfeat/xfeat.pt"));
+    // watch the file, or the folder it would appear in (a path that does not exist would make
+    // cargo rerun this script on every build)
+    if let Some(w) = src.iter().flat_map(|p| p.ancestors()).find(|p| p.exists()) {
+        println!("cargo:rerun-if-changed={}", w.display());
+    }
+    let copied = src
+        .filter(|p| p.is_file())
+        .is_some_and(|p| std::fs::copy(p, &out).is_ok());
+    if !copied {
+        let _ = std::fs::write(&out, b"");
     }
 }

@@ -1,0 +1,172 @@
+//! Browser test of XFeat on WebGPU (wasm-pack test --headless --chrome --release): the burn
+//! port on burn's wgpu backend reproduces the official PyTorch outputs of
+//! `tests/data/xfeat/reference.safetensors` (dense maps within 1e-3 of their largest value,
+//! keypoint sets, scores and descriptors), through the asynchronous read.
+//!
+//! The weights are not in the repository: build.rs copies them (scripts/models.sh installs them)
+//! to `$OUT_DIR/xfeat.pt`, or leaves an empty file there, and the test then logs a skip line.
+#![cfg(target_arch = "wasm32")]
+
+use std::collections::HashMap;
+
+use burn::tensor::{Device, Tensor, TensorData};
+use safetensors::{Dtype, SafeTensors};
+use uavloc::xfeat::{DIM, DetectOptions, XFeat};
+use wasm_bindgen_test::*;
+
+wasm_bindgen_test_configure!(run_in_dedicated_worker);
+
+const WEIGHTS: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/xfeat.pt"));
+const REFERENCE: &[u8] = include_bytes!("data/xfeat/reference.safetensors");
+
+/// Dense maps: max abs error relative to the reference's largest absolute value (at least 1).
+const DENSE_REL_TOL: f32 = 1e-3;
+/// Scores and descriptor components of keypoints at the same position, absolute.
+const SPARSE_TOL: f32 = 1e-3;
+/// Keypoints of each side that must find their twin (GPU float order can flip NMS ties).
+const MIN_MATCHED: f64 = 0.98;
+
+fn log(s: &str) {
+    web_sys::console::log_1(&s.into());
+}
+
+async fn webgpu() -> Device {
+    let w = uavloc::gpu::wgpu_async()
+        .await
+        .expect("WebGPU adapter (run Chromium with --enable-unsafe-webgpu)");
+    log(&format!("WebGPU adapter: {}", w.adapter));
+    w.device
+}
+
+fn f32s(st: &SafeTensors, key: &str) -> (Vec<usize>, Vec<f32>) {
+    let v = st
+        .tensor(key)
+        .unwrap_or_else(|_| panic!("fixture key {key}"));
+    assert_eq!(v.dtype(), Dtype::F32, "{key}");
+    let data = v
+        .data()
+        .chunks_exact(4)
+        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+        .collect();
+    (v.shape().to_vec(), data)
+}
+
+fn image(st: &SafeTensors, case: &str, device: &Device) -> Tensor<4> {
+    let v = st.tensor(&format!("{case}.image_u8")).expect("image_u8");
+    let s = v.shape();
+    let data: Vec<f32> = v.data().iter().map(|&b| b as f32 / 255.0).collect();
+    Tensor::from_data(TensorData::new(data, [s[0], s[1], s[2], s[3]]), device)
+}
+
+async fn dense_error(st: &SafeTensors<'_>, key: &str, got: Tensor<4>) -> (f32, f32) {
+    let (shape, want) = f32s(st, key);
+    assert_eq!(got.dims().to_vec(), shape, "{key}");
+    let got = got
+        .into_data_async()
+        .await
+        .expect("readback")
+        .try_into_vec::<f32>()
+        .expect("f32");
+    let err = got
+        .iter()
+        .zip(&want)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0f32, f32::max);
+    let scale = want.iter().map(|v| v.abs()).fold(1f32, f32::max);
+    (err, scale)
+}
+
+#[wasm_bindgen_test]
+async fn webgpu_xfeat_reproduces_the_reference() {
+    if WEIGHTS.is_empty() {
+        log(
+            "skip webgpu_xfeat_reproduces_the_reference: no XFeat weights at build time (bash scripts/models.sh, then rebuild)",
+        );
+        return;
+    }
+    let device = webgpu().await;
+    let st = SafeTensors::deserialize(REFERENCE).expect("fixture");
+    let (net, unused) = XFeat::from_bytes(WEIGHTS, "xfeat.pt", &device).expect("weights");
+    assert!(unused.is_empty(), "{unused:?}");
+    let mut over = Vec::new();
+    for case in ["cal_a_s", "ortho_s"] {
+        let p = net
+            .preprocess(image(&st, case, &device))
+            .expect("preprocess");
+        let d = net.forward(p.image).expect("forward");
+        let mut outs = vec![
+            ("feats", d.feats),
+            ("kpt_logits", d.kpt_logits.clone()),
+            ("reliability", d.reliability),
+        ];
+        if case == "cal_a_s" {
+            outs.push((
+                "heatmap",
+                uavloc::xfeat::detect::keypoint_heatmap(d.kpt_logits),
+            ));
+        }
+        for (name, t) in outs {
+            let key = format!("{case}.{name}");
+            let (err, scale) = dense_error(&st, &key, t).await;
+            log(&format!(
+                "{key:<24} max|err| = {err:.3e} (max|ref| {scale:.3e})"
+            ));
+            if err > DENSE_REL_TOL * scale {
+                over.push(key);
+            }
+        }
+    }
+    let opts = DetectOptions {
+        top_k: 1024,
+        ..DetectOptions::default()
+    };
+    for case in [
+        "cal_a_s",
+        "cal_b_s",
+        "ortho_s",
+        "cal_a_l",
+        "cal_b_l",
+        "ortho_l",
+        "cal_a_rot",
+    ] {
+        let t = web_time::Instant::now();
+        let f = net
+            .detect_and_compute_async(image(&st, case, &device), &opts)
+            .await
+            .expect("detect");
+        let ms = t.elapsed().as_secs_f64() * 1e3;
+        let f = &f[0];
+        let (_, kp) = f32s(&st, &format!("{case}.keypoints"));
+        let (_, sc) = f32s(&st, &format!("{case}.scores"));
+        let (_, de) = f32s(&st, &format!("{case}.descriptors"));
+        let n = sc.len();
+        let key = |x: f32, y: f32| ((x * 2.0).round() as i64, (y * 2.0).round() as i64);
+        let by_pos: HashMap<(i64, i64), usize> =
+            (0..n).map(|i| (key(kp[2 * i], kp[2 * i + 1]), i)).collect();
+        let (mut matched, mut score_err, mut desc_err) = (0usize, 0f32, 0f32);
+        for (j, &[x, y]) in f.keypoints.iter().enumerate() {
+            if let Some(&i) = by_pos.get(&key(x, y)) {
+                matched += 1;
+                score_err = score_err.max((sc[i] - f.scores[j]).abs());
+                let d = f.descriptor(j);
+                for c in 0..DIM {
+                    desc_err = desc_err.max((de[i * DIM + c] - d[c]).abs());
+                }
+            }
+        }
+        log(&format!(
+            "{case:<10} reference {n}, WebGPU {}, same position {matched}, max|score err| \
+             {score_err:.2e}, max|descriptor err| {desc_err:.2e}, {ms:.0} ms",
+            f.len()
+        ));
+        let need = |k: usize| (k as f64 * MIN_MATCHED).floor() as usize;
+        if matched < need(n)
+            || matched < need(f.len())
+            || score_err > SPARSE_TOL
+            || desc_err > SPARSE_TOL
+        {
+            over.push(case.to_string());
+        }
+    }
+    assert!(over.is_empty(), "differ from the reference: {over:?}");
+}
