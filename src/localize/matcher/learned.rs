@@ -160,7 +160,7 @@ fn keep_observed(f: Features, bev: &Raster, back: impl Fn([f32; 2]) -> [f64; 2])
     out
 }
 
-#[cfg(test)]
+#[cfg(all(test, not(target_arch = "wasm32")))]
 mod tests {
     use super::*;
     use crate::localize::matcher::testdata::{STRIDE, load, pseudo_bev, tile};
