@@ -32,13 +32,15 @@ pub(super) fn warp(seed: u64, town: Town, u: f64, v: f64) -> (f64, f64) {
 }
 
 /// A block of the grid town: one in ten is a park; the others hold the town's one template of
-/// flat-roofed buildings (same lots, shapes, heights and rooftop units in every block), with a
-/// per-block roof tint of ±4 % and their own trees between the buildings.
+/// flat-roofed buildings of 4–27 m (same lots, shapes, heights and rooftop units in every
+/// block), with a per-block roof tint of ±4 % and their own trees between the buildings. (With
+/// the standard town's central heights, up to 45 m, three of the eight grid scenes of the
+/// tuning split had too little ground in view for the localizer's ground plane.)
 pub(super) fn grid_block(seed: u64, bl: &Block, x: f64, y: f64, n1: f64, n2: f64) -> Cell {
     if bl.r < 0.1 {
         return park(seed, x, y, n1, n2);
     }
-    let Some(mut c) = buildings(seed, TEMPLATE, bl.a, bl.b, bl.bw, bl.bh, 0.6, n1, n2) else {
+    let Some(mut c) = buildings(seed, TEMPLATE, bl.a, bl.b, bl.bw, bl.bh, 0.1, n1, n2) else {
         return ground(seed, x, y, n1, n2, true);
     };
     // Each block's buildings are buildings of their own.
