@@ -18,6 +18,7 @@ pub trait SceneFiles {
 pub const MAX_FILE_BYTES: u64 = 1 << 30;
 
 /// The largest scene.json read.
+#[cfg(not(target_arch = "wasm32"))]
 pub const MAX_JSON_BYTES: u64 = 64 << 20;
 
 /// The most pixels an image may decode to (about 8K × 5K); a header claiming more is refused
