@@ -44,33 +44,33 @@ fn jpeg() -> Vec<u8> {
 
 // ---- files that are not what they claim, or lead elsewhere ----
 
+/// The error of the hand-made scene whose frame 0 was replaced by what `make` puts at its path.
+fn frame0_replaced(make: impl FnOnce(&Path)) -> String {
+    load_err_with(
+        |_| {},
+        |d| {
+            let f = d.join("frames/000.jpg");
+            std::fs::remove_file(&f).unwrap();
+            make(&f);
+        },
+    )
+}
+
+fn mkfifo(path: &Path) {
+    assert!(Command::new("mkfifo").arg(path).status().unwrap().success());
+}
+
 #[test]
 fn a_frame_linked_to_dev_zero_is_not_read() {
     let t = Instant::now();
-    let e = load_err_with(
-        |_| {},
-        |d| {
-            std::fs::remove_file(d.join("frames/000.jpg")).unwrap();
-            std::os::unix::fs::symlink("/dev/zero", d.join("frames/000.jpg")).unwrap();
-        },
-    );
+    let e = frame0_replaced(|f| std::os::unix::fs::symlink("/dev/zero", f).unwrap());
     expect(&e, &["frames[0].image", "leads outside the scene folder"]);
     assert!(t.elapsed() < Duration::from_secs(20));
 }
 
 #[test]
 fn a_fifo_frame_does_not_hang() {
-    let e = load_err_with(
-        |_| {},
-        |d| {
-            std::fs::remove_file(d.join("frames/000.jpg")).unwrap();
-            let ok = Command::new("mkfifo")
-                .arg(d.join("frames/000.jpg"))
-                .status()
-                .unwrap();
-            assert!(ok.success());
-        },
-    );
+    let e = frame0_replaced(mkfifo);
     expect(&e, &["frames[0].image", "not a regular file"]);
 }
 
@@ -280,13 +280,7 @@ fn scene_json_that_is_not_json_names_its_line() {
 fn a_scene_json_that_is_a_fifo_does_not_hang() {
     let (_d, p) = variant(|_| {});
     std::fs::remove_file(p.join("scene.json")).unwrap();
-    assert!(
-        Command::new("mkfifo")
-            .arg(p.join("scene.json"))
-            .status()
-            .unwrap()
-            .success()
-    );
+    mkfifo(&p.join("scene.json"));
     let e = scene::load(&p).unwrap_err().to_string();
     expect(&e, &["scene.json", "not a regular file"]);
 }

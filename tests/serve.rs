@@ -1,6 +1,7 @@
 //! `uavloc serve` over real sockets: traversal (encoded, doubled, absolute, symlinked), the
 //! `Host` check, bodies huge or never sent, slow clients and many at once. Loopback only; the
 //! timeouts are shortened so that each case is bounded to a few seconds.
+#![cfg(not(target_arch = "wasm32"))]
 
 use std::io::{Read, Write};
 use std::net::TcpStream;

@@ -65,14 +65,7 @@ const MIN_SCOUT_SIDE: usize = 24;
 pub fn align(bev: &Raster, tile: &RgbImage, hint: Option<Similarity2>) -> Option<Alignment> {
     let mut fft = FftPlanner::<f32>::new();
     let (peak, sim) = Pair::new(bev, tile, &mut fft)?.align(hint, &mut fft)?;
-    Some(Alignment {
-        theta: sim.theta,
-        scale: sim.scale,
-        t: sim.t,
-        peak: peak as f32,
-        valid_overlap_px: overlap(bev, bev.checked_mask()?, tile, &sim),
-        inliers: 0,
-    })
+    alignment(bev, tile, peak, &sim)
 }
 
 /// Scores a placement found elsewhere (the learned matcher's): the same Gauss–Newton refinement
@@ -89,16 +82,17 @@ pub fn verify(bev: &Raster, tile: &RgbImage, at: Similarity2) -> Option<Alignmen
     let sim = refine(&pair.mid, start, 20)?;
     let sim = refine(&pair.fine, sim, 8)?;
     let peak = ncc(&pair.fine, &sim)?;
-    let sim = Sim {
-        theta: sim.theta.rem_euclid(2.0 * PI),
-        ..sim
-    };
+    let theta = sim.theta.rem_euclid(2.0 * PI);
+    alignment(bev, tile, peak, &Sim { theta, ..sim })
+}
+
+fn alignment(bev: &Raster, tile: &RgbImage, peak: f64, sim: &Sim) -> Option<Alignment> {
     Some(Alignment {
         theta: sim.theta,
         scale: sim.scale,
         t: sim.t,
         peak: peak as f32,
-        valid_overlap_px: overlap(bev, bev.checked_mask()?, tile, &sim),
+        valid_overlap_px: overlap(bev, bev.checked_mask()?, tile, sim),
         inliers: 0,
     })
 }
