@@ -4,9 +4,10 @@
 //! is exported as `UAVLOC_VGGT_FIXTURE`; when it is absent nothing is exported, and only that
 //! test fails to compile, with a message saying what to set.
 //!
-//! It also copies the XFeat weights (`${UAVLOC_MODELS:-~/.cache/uavloc/models}/xfeat/xfeat.pt`,
-//! installed by scripts/models.sh) to `$OUT_DIR/xfeat.pt` for tests/web_xfeat.rs, or writes an
-//! empty file there when they are not installed (that test then skips).
+//! It also copies the XFeat and LighterGlue weights (`xfeat.pt`, `xfeat-lighterglue.pt` in
+//! `${UAVLOC_MODELS:-~/.cache/uavloc/models}/xfeat/`, installed by scripts/models.sh) to
+//! `$OUT_DIR` for tests/web_xfeat.rs, or writes empty files there when they are not installed
+//! (that test then skips).
 
 use std::path::PathBuf;
 
@@ -44,19 +45,22 @@ fn xfeat_weights() {
         .or_else(|| {
             std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cache/uavloc/models"))
         });
-    let Some(out) = std::env::var_os("OUT_DIR").map(|d| PathBuf::from(d).join("xfeat.pt")) else {
+    let Some(out_dir) = std::env::var_os("OUT_DIR").map(PathBuf::from) else {
         return;
     };
-    let src = models.map(|m| m.join("xfeat/xfeat.pt"));
-    // watch the file, or the folder it would appear in (a path that does not exist would make
-    // cargo rerun this script on every build)
-    if let Some(w) = src.iter().flat_map(|p| p.ancestors()).find(|p| p.exists()) {
-        println!("cargo:rerun-if-changed={}", w.display());
-    }
-    let copied = src
-        .filter(|p| p.is_file())
-        .is_some_and(|p| std::fs::copy(p, &out).is_ok());
-    if !copied {
-        let _ = std::fs::write(&out, b"");
+    for name in ["xfeat.pt", "xfeat-lighterglue.pt"] {
+        let out = out_dir.join(name);
+        let src = models.as_ref().map(|m| m.join("xfeat").join(name));
+        // watch the file, or the folder it would appear in (a path that does not exist would
+        // make cargo rerun this script on every build)
+        if let Some(w) = src.iter().flat_map(|p| p.ancestors()).find(|p| p.exists()) {
+            println!("cargo:rerun-if-changed={}", w.display());
+        }
+        let copied = src
+            .filter(|p| p.is_file())
+            .is_some_and(|p| std::fs::copy(p, &out).is_ok());
+        if !copied {
+            let _ = std::fs::write(&out, b"");
+        }
     }
 }

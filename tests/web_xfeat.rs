@@ -1,7 +1,8 @@
 //! Browser test of XFeat on WebGPU (wasm-pack test --headless --chrome --release): the burn
 //! port on burn's wgpu backend reproduces the official PyTorch outputs of
 //! `tests/data/xfeat/reference.safetensors` (dense maps within 1e-3 of their largest value,
-//! keypoint sets, scores and descriptors), through the asynchronous read.
+//! keypoint sets, scores and descriptors), through the asynchronous read; and LighterGlue
+//! gives the reference's match sets (with point pruning, the default) from its keypoints.
 //!
 //! The weights are not in the repository: build.rs copies them (scripts/models.sh installs them)
 //! to `$OUT_DIR/xfeat.pt`, or leaves an empty file there, and the test then logs a skip line.
@@ -11,12 +12,14 @@ use std::collections::HashMap;
 
 use burn::tensor::{Device, Tensor, TensorData};
 use safetensors::{Dtype, SafeTensors};
+use uavloc::xfeat::lighterglue::{LighterGlue, Options};
 use uavloc::xfeat::{DIM, DetectOptions, XFeat};
 use wasm_bindgen_test::*;
 
 wasm_bindgen_test_configure!(run_in_dedicated_worker);
 
 const WEIGHTS: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/xfeat.pt"));
+const LIGHTERGLUE: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/xfeat-lighterglue.pt"));
 const REFERENCE: &[u8] = include_bytes!("data/xfeat/reference.safetensors");
 
 /// Dense maps: max abs error relative to the reference's largest absolute value (at least 1).
@@ -166,6 +169,92 @@ async fn webgpu_xfeat_reproduces_the_reference() {
             || desc_err > SPARSE_TOL
         {
             over.push(case.to_string());
+        }
+    }
+    assert!(over.is_empty(), "differ from the reference: {over:?}");
+}
+
+fn i64s(st: &SafeTensors, key: &str) -> Vec<i64> {
+    let v = st
+        .tensor(key)
+        .unwrap_or_else(|_| panic!("fixture key {key}"));
+    assert_eq!(v.dtype(), Dtype::I64, "{key}");
+    v.data()
+        .chunks_exact(8)
+        .map(|c| i64::from_le_bytes(c.try_into().unwrap()))
+        .collect()
+}
+
+/// Keypoints, descriptors and image size `(W, H)` of a fixture case.
+fn case(st: &SafeTensors, name: &str) -> (Vec<[f32; 2]>, Vec<f32>, [usize; 2]) {
+    let (_, k) = f32s(st, &format!("{name}.keypoints"));
+    let (_, d) = f32s(st, &format!("{name}.descriptors"));
+    let s = st
+        .tensor(&format!("{name}.image_u8"))
+        .expect("image")
+        .shape()
+        .to_vec();
+    (
+        k.chunks_exact(2).map(|p| [p[0], p[1]]).collect(),
+        d,
+        [s[3], s[2]],
+    )
+}
+
+#[wasm_bindgen_test]
+async fn webgpu_lighterglue_reproduces_the_reference_matches() {
+    if LIGHTERGLUE.is_empty() {
+        log(
+            "skip webgpu_lighterglue_reproduces_the_reference_matches: no LighterGlue weights at build time (bash scripts/models.sh, then rebuild)",
+        );
+        return;
+    }
+    let device = webgpu().await;
+    let st = SafeTensors::deserialize(REFERENCE).expect("fixture");
+    let lg = LighterGlue::from_bytes(LIGHTERGLUE, &device).expect("weights");
+    let mut over = Vec::new();
+    // The pruned path only (the default; with pruning off the 4 pairs take 8–9 min on
+    // SwiftShader, and all 4 matched exactly when run)
+    for (prune, suffix) in [(true, "")] {
+        let lg = lg.clone().with_options(Options {
+            prune,
+            ..Options::default()
+        });
+        for (pair, a, b) in [
+            ("pair0", "cal_a_l", "cal_b_l"),
+            ("pair1", "cal_a_l", "cal_a_rot"),
+        ] {
+            let (ka, da, sa) = case(&st, a);
+            let (kb, db, sb) = case(&st, b);
+            let t = web_time::Instant::now();
+            let m = lg
+                .match_async(&ka, &da, sa, &kb, &db, sb)
+                .await
+                .expect("match");
+            let ms = t.elapsed().as_secs_f64() * 1e3;
+            let key = format!("{pair}{suffix}");
+            let want: HashMap<(usize, usize), f32> = i64s(&st, &format!("{key}.matches"))
+                .chunks_exact(2)
+                .map(|p| (p[0] as usize, p[1] as usize))
+                .zip(f32s(&st, &format!("{key}.match_scores")).1)
+                .collect();
+            let mut same = 0;
+            let mut worst = 0f32;
+            for (p, s) in m.pairs.iter().zip(&m.scores) {
+                if let Some(w) = want.get(&(p[0], p[1])) {
+                    same += 1;
+                    worst = worst.max((w - s).abs());
+                }
+            }
+            log(&format!(
+                "{key:<14} reference {} matches, WebGPU {}, common {same}, max|score err| \
+                 {worst:.2e}, {ms:.0} ms",
+                want.len(),
+                m.pairs.len()
+            ));
+            if same != want.len() || same != m.pairs.len() || worst > SPARSE_TOL {
+                over.push(key);
+            }
         }
     }
     assert!(over.is_empty(), "differ from the reference: {over:?}");
