@@ -933,12 +933,6 @@ impl<'a> Aligner<'a> {
                 ..a
             })
         });
-        if std::env::var_os("UAVLOC_DEBUG_LEARNED").is_some() {
-            eprintln!(
-                "learned tile {i} ka {ka}: {:?}",
-                found.map(|a| (a.inliers, a.peak))
-            );
-        }
         match self.matcher {
             Matcher::Both if found.is_none_or(|a| a.inliers < MIN_INLIERS) => {
                 matcher::align(r, small, hint)
