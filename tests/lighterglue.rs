@@ -8,9 +8,11 @@
 //! (`bash scripts/models.sh` puts them there). Without them the test prints a skip line, or
 //! fails when `UAVLOC_REQUIRE_MODELS=1`.
 
+mod xfeat_fixture;
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::time::Instant;
+use xfeat_fixture::f32s;
 
 use burn::tensor::Device;
 use safetensors::{Dtype, SafeTensors};
@@ -49,19 +51,6 @@ fn fixture() -> Vec<u8> {
             .join("tests/data/xfeat/reference.safetensors"),
     )
     .expect("tests/data/xfeat/reference.safetensors")
-}
-
-fn f32s(st: &SafeTensors, name: &str) -> (Vec<usize>, Vec<f32>) {
-    let t = st
-        .tensor(name)
-        .unwrap_or_else(|_| panic!("fixture key {name}"));
-    assert_eq!(t.dtype(), Dtype::F32, "{name}");
-    let v = t
-        .data()
-        .chunks_exact(4)
-        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-        .collect();
-    (t.shape().to_vec(), v)
 }
 
 fn i64s(st: &SafeTensors, name: &str) -> (Vec<usize>, Vec<i64>) {

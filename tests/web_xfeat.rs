@@ -8,7 +8,9 @@
 //! to `$OUT_DIR/xfeat.pt`, or leaves an empty file there, and the test then logs a skip line.
 #![cfg(target_arch = "wasm32")]
 
+mod xfeat_fixture;
 use std::collections::HashMap;
+use xfeat_fixture::f32s;
 
 use burn::tensor::{Device, Tensor, TensorData};
 use safetensors::{Dtype, SafeTensors};
@@ -39,19 +41,6 @@ async fn webgpu() -> Device {
         .expect("WebGPU adapter (run Chromium with --enable-unsafe-webgpu)");
     log(&format!("WebGPU adapter: {}", w.adapter));
     w.device
-}
-
-fn f32s(st: &SafeTensors, key: &str) -> (Vec<usize>, Vec<f32>) {
-    let v = st
-        .tensor(key)
-        .unwrap_or_else(|_| panic!("fixture key {key}"));
-    assert_eq!(v.dtype(), Dtype::F32, "{key}");
-    let data = v
-        .data()
-        .chunks_exact(4)
-        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-        .collect();
-    (v.shape().to_vec(), data)
 }
 
 fn image(st: &SafeTensors, case: &str, device: &Device) -> Tensor<4> {

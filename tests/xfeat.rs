@@ -8,7 +8,9 @@
 //! the parity tests print a skip line, or fail saying how to get them when
 //! `UAVLOC_REQUIRE_MODELS=1`.
 
+mod xfeat_fixture;
 use std::collections::HashMap;
+use xfeat_fixture::f32s;
 
 use burn::tensor::{Device, Tensor, TensorData};
 use safetensors::{Dtype, SafeTensors, tensor::TensorView};
@@ -58,19 +60,6 @@ fn model(test: &str) -> Option<XFeat> {
     let (m, unused) = XFeat::from_bytes(&bytes, &file, &device()).expect("XFeat weights");
     assert!(unused.is_empty(), "unused keys: {unused:?}");
     Some(m)
-}
-
-fn f32s(st: &SafeTensors, key: &str) -> (Vec<usize>, Vec<f32>) {
-    let v = st
-        .tensor(key)
-        .unwrap_or_else(|_| panic!("fixture key {key}"));
-    assert_eq!(v.dtype(), Dtype::F32, "{key}");
-    let data = v
-        .data()
-        .chunks_exact(4)
-        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-        .collect();
-    (v.shape().to_vec(), data)
 }
 
 /// `<case>.image_u8 as f32 / 255` as `[1, 3, H, W]`.
