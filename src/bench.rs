@@ -149,6 +149,10 @@ pub struct SceneRow {
     pub confidence: Option<f64>,
     /// The chosen alignment's correlation.
     pub peak: Option<f64>,
+    /// The chosen place's margin over its best rival in its tile.
+    pub margin: Option<f64>,
+    /// The runner-up place's confidence before the answer's lead was taken.
+    pub rival: Option<f64>,
     /// The share of independent placements that agree with the chosen one.
     pub agreement: Option<f64>,
     /// The mean offset (east, north; m) of the localized frames from their true positions.
@@ -175,12 +179,42 @@ pub fn mean_offset(scene: &crate::scene::Scene, r: &crate::result::LocResult) ->
     })
 }
 
+/// The gallery without its site: every tile whose footprint comes within the clip's mean true
+/// height of a true camera centre (what the clip can see) is dropped, so every answer is wrong
+/// and the confidence alone must say so. The gallery is returned whole without ground truth.
+pub fn without_site(
+    scene: &crate::scene::Scene,
+    tiles: Vec<crate::localize::GalleryTile>,
+    descriptors: Vec<Vec<f32>>,
+) -> (Vec<crate::localize::GalleryTile>, Vec<Vec<f32>>) {
+    let Some(gt) = scene.ground_truth.as_ref().filter(|g| !g.frames.is_empty()) else {
+        return (tiles, descriptors);
+    };
+    let reach = gt.frames.iter().map(|f| f.alt_m).sum::<f64>() / gt.frames.len() as f64;
+    let sees = |t: &crate::localize::GalleryTile| {
+        let half = |px: u32| 0.5 * f64::from(px) * t.geo.meters_per_pixel;
+        gt.frames.iter().any(|f| {
+            let (e, n) = crate::geo::east_north(t.geo.center, f.position());
+            let dx = (e.abs() - half(t.geo.width)).max(0.0);
+            let dy = (n.abs() - half(t.geo.height)).max(0.0);
+            dx.hypot(dy) <= reach
+        })
+    };
+    tiles
+        .into_iter()
+        .zip(descriptors)
+        .filter(|(t, _)| !sees(t))
+        .unzip()
+}
+
 /// Reconstructs each scene once and localizes it under every variant (descriptors cached under
-/// `descriptor_cache`); `log` sees each row as it comes.
+/// `descriptor_cache`; the gallery [`without_site`] when `site_removed`); `log` sees each row as
+/// it comes.
 pub fn run(
     scenes: &[Prepared],
     variants: &[Variant],
     descriptor_cache: &Path,
+    site_removed: bool,
     log: &mut dyn FnMut(&SceneRow, &Variant),
 ) -> Vec<SceneRow> {
     let mut rows = Vec::new();
@@ -192,6 +226,13 @@ pub fn run(
                 let clip = s.clip()?;
                 let (tiles, _) = crate::gallery::load(&s)?;
                 let (descriptors, _) = crate::gallery::descriptors(&tiles, descriptor_cache);
+                let (tiles, descriptors) = match site_removed {
+                    true => without_site(&s.scene, tiles, descriptors),
+                    false => (tiles, descriptors),
+                };
+                if tiles.is_empty() {
+                    return Err("the gallery holds only the site's tiles".into());
+                }
                 let rec = ClassicalEngine::default()
                     .run(&clip, &mut |_, _| true)
                     .map_err(|e| e.to_string())?;
@@ -207,6 +248,8 @@ pub fn run(
                     score: None,
                     confidence: None,
                     peak: None,
+                    margin: None,
+                    rival: None,
                     agreement: None,
                     offset_m: None,
                     seconds: rec_s,
@@ -240,6 +283,8 @@ pub fn run(
                             let c = &l.candidates[l.chosen?];
                             c.alignment.map(|a| f64::from(a.peak))
                         }),
+                        margin: loc.as_ref().ok().map(|l| l.margin),
+                        rival: loc.as_ref().ok().and_then(|l| l.rival),
                         agreement: loc.as_ref().ok().and_then(|l| l.agreement),
                         offset_m: mean_offset(&s.scene, &r),
                         seconds: rec_s + t.elapsed().as_secs_f64(),

@@ -182,6 +182,10 @@ enum Command {
         /// when XFeat's weights load.
         #[arg(long, value_enum, default_value_t = Matcher::Correlation)]
         matcher: Matcher,
+        /// Localize each generated scene against its gallery without the tiles its clip can see
+        /// (every answer is then wrong, and only the confidence can say so).
+        #[arg(long)]
+        site_removed: bool,
     },
     /// Run a small burn computation on a compute backend, check its numbers and print the
     /// adapter it ran on.
@@ -652,15 +656,16 @@ fn run(cli: Cli) -> Result<()> {
                 Err(e) => println!("not localized: {e}"),
                 Ok(l) => {
                     println!(
-                        "  rank tile                 retrieval  peak  geometric feature  score"
+                        "  rank tile                 retrieval  peak margin geometric feature  score"
                     );
                     for (k, c) in l.candidates.iter().enumerate() {
                         println!(
-                            "  {:>4} {:<20} {:>9.3} {:>5.2} {:>9.3} {:>7.3} {:>6.3}{}",
+                            "  {:>4} {:<20} {:>9.3} {:>5.2} {:>6.2} {:>9.3} {:>7.3} {:>6.3}{}",
                             k + 1,
                             run.tiles[c.tile].id,
                             c.retrieval,
                             c.alignment.map_or(f32::NAN, |a| a.peak),
+                            c.alignment.map_or(f32::NAN, |a| a.margin),
                             c.geometric,
                             c.feature,
                             c.score,
@@ -668,10 +673,11 @@ fn run(cli: Cli) -> Result<()> {
                         );
                     }
                     println!(
-                        "  confidence {:.2} (agreement of the other covering tiles: {})",
+                        "  confidence {:.2} (agreement of the other covering tiles: {}; margin {:.2})",
                         l.confidence,
                         l.agreement
-                            .map_or("none cover it".into(), |a| format!("{a:.2}"))
+                            .map_or("none cover it".into(), |a| format!("{a:.2}")),
+                        l.margin
                     );
                 }
             }
@@ -758,6 +764,7 @@ fn run(cli: Cli) -> Result<()> {
             limit,
             split,
             matcher,
+            site_removed,
         } => {
             if matches!(engine, Engine::Vggt) {
                 bail!("--engine vggt: bench runs the classical engine");
@@ -786,7 +793,13 @@ fn run(cli: Cli) -> Result<()> {
                     };
                     let appearance = matches!(suite, Suite::Appearance);
                     let (s, scenes) = crate::bench::report::generated_suite(
-                        appearance, &cache, split, limit, ablation, &base,
+                        appearance,
+                        &cache,
+                        split,
+                        limit,
+                        ablation,
+                        site_removed,
+                        &base,
                     )?;
                     summary = s;
                     scenes
@@ -884,7 +897,7 @@ fn run(cli: Cli) -> Result<()> {
             };
             std::fs::create_dir_all(&out).with_context(|| out.display().to_string())?;
             let report = serde_json::json!({
-                "suite": format!("{suite:?}").to_lowercase(), "engine": format!("{engine:?}").to_lowercase(),
+                "suite": format!("{suite:?}").to_lowercase(), "engine": format!("{engine:?}").to_lowercase(), "site_removed": site_removed,
                 "scenes": scenes, "metrics": summary, "seconds": started.elapsed().as_secs_f64(),
             });
             let path = out.join("bench.json");

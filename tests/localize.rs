@@ -123,3 +123,69 @@ fn orbits_are_localized_within_the_targets_or_flagged() {
         r2.warnings
     );
 }
+
+/// Placed within the targets, or flagged: below the 0.3 warning, with the warning.
+fn placed_or_flagged(what: &str, s: &scene::LoadedScene, r: &SceneRun) {
+    let m = score(s, &r.result);
+    let confidence = r.localization.as_ref().map_or(0.0, |l| l.confidence);
+    println!(
+        "{what}: confidence {confidence:.2}, warnings {:?}\n{}",
+        r.warnings,
+        metrics::table(&m)
+    );
+    if !within_targets(&m) {
+        assert!(
+            confidence < 0.3,
+            "{what}: a miss with confidence {confidence}"
+        );
+        assert!(
+            r.warnings.iter().any(|w| w.contains("low confidence")),
+            "{what}: {:?}",
+            r.warnings
+        );
+    }
+}
+
+/// Issue 22's confident wrong answers, on the demo's orbit (seed 1): the true tile and its
+/// eight neighbours showing another town (the distractor town's images at the site's tiles),
+/// and frames 7–15 of the 16 alone. Each must be placed within the targets or flagged.
+#[test]
+fn a_swapped_site_and_half_a_clip_are_placed_or_flagged() {
+    let cache = tempfile::tempdir().unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let s = generate(1, Trajectory::Orbit, dir.path());
+    let truth = s.scene.ground_truth.clone().unwrap();
+    let rc = |id: &str| -> Option<(i64, i64)> {
+        let mut it = id.strip_prefix("s1_")?.split('_');
+        Some((it.next()?.parse().ok()?, it.next()?.parse().ok()?))
+    };
+    let (r0, c0) = rc(&truth.tile_id).unwrap();
+
+    let mut swapped = s.scene.clone();
+    let scene::Gallery::Tiles { tiles } = &mut swapped.gallery else {
+        panic!("a tile gallery");
+    };
+    let others: Vec<String> = tiles
+        .iter()
+        .filter(|t| t.id.starts_with('d'))
+        .map(|t| t.image.clone())
+        .collect();
+    let mut n = 0;
+    for t in tiles.iter_mut() {
+        if rc(&t.id).is_some_and(|(r, c)| (r - r0).abs() <= 1 && (c - c0).abs() <= 1) {
+            t.image = others[n % others.len()].clone();
+            n += 1;
+        }
+    }
+    assert_eq!(n, 9);
+    std::fs::write(dir.path().join("swapped.json"), swapped.to_json()).unwrap();
+    let s2 = scene::load(&dir.path().join("swapped.json")).unwrap();
+    placed_or_flagged("site swapped", &s2, &run(&s2, cache.path()));
+
+    let mut half = s.scene.clone();
+    half.frames = half.frames[7..].to_vec();
+    half.ground_truth.as_mut().unwrap().frames = truth.frames[7..].to_vec();
+    std::fs::write(dir.path().join("half.json"), half.to_json()).unwrap();
+    let s3 = scene::load(&dir.path().join("half.json")).unwrap();
+    placed_or_flagged("frames 7-15", &s3, &run(&s3, cache.path()));
+}

@@ -27,14 +27,15 @@ impl SuiteRun {
 }
 
 /// Runs the standard suite, or the appearance suite (under `cache`/appearance; only `split` when
-/// given), its first `limit` scenes, under the method or the ablation; returns bench.json's
-/// metrics and scenes.
+/// given), its first `limit` scenes, under the method or the ablation, each gallery without its
+/// site when `site_removed`; returns bench.json's metrics and scenes.
 pub fn generated_suite(
     appearance: bool,
     cache: &Path,
     split: Option<Split>,
     limit: Option<usize>,
     ablation: bool,
+    site_removed: bool,
     base: &LocalizeOptions,
 ) -> Result<(Value, Vec<Value>), SynthError> {
     let (mut cfgs, root) = if appearance {
@@ -44,7 +45,7 @@ pub fn generated_suite(
     };
     cfgs.retain(|c| split.is_none_or(|s| Split::of(c.seed) == s));
     cfgs.truncate(limit.unwrap_or(cfgs.len()));
-    let run = run_suite(&root, &cfgs, super::variants(ablation, base))?;
+    let run = run_suite(&root, &cfgs, super::variants(ablation, base), site_removed)?;
     let mut summary = if appearance {
         let [(a, fa), (b, fb)] = split_groups(&run);
         let groups: [Group; 2] = [(a.name(), &fa), (b.name(), &fb)];
@@ -65,19 +66,21 @@ pub fn generated_suite(
 }
 
 /// Prepares `cfgs` under `cache` (generated once, then cached), then reconstructs and localizes
-/// each scene under every variant, printing as it goes.
+/// each scene under every variant (against its gallery without its site when `site_removed`),
+/// printing as it goes.
 pub fn run_suite(
     cache: &Path,
     cfgs: &[SynthConfig],
     variants: Vec<Variant>,
+    site_removed: bool,
 ) -> Result<SuiteRun, SynthError> {
     println!("preparing {} scenes in {}", cfgs.len(), cache.display());
     let prepared = super::prepare(cache, cfgs, &mut print_prepared)?;
     println!(
-        "scene                         variant               R@1   GPE med   HE med  MSR@10  peak agree  conf   time"
+        "scene                         variant               R@1   GPE med   HE med  MSR@10  peak margin agree rival  conf   time"
     );
     let cache = crate::gallery::default_cache();
-    let rows = super::run(&prepared, &variants, &cache, &mut print_row);
+    let rows = super::run(&prepared, &variants, &cache, site_removed, &mut print_row);
     Ok(SuiteRun {
         prepared,
         seeds: cfgs.iter().map(|c| c.seed).collect(),
@@ -107,7 +110,7 @@ pub fn print_row(r: &SceneRow, v: &Variant) {
     let m = scene_metrics(r);
     let f = |k: &str, sub: &str| opt(m.as_ref().and_then(|m| m[k][sub].as_f64()));
     println!(
-        "  {:<28}{:<20}{:>5} {:>9} {:>8} {:>7} {:>5} {:>5} {:>5} {:>6.1} s{}",
+        "  {:<28}{:<20}{:>5} {:>9} {:>8} {:>7} {:>5} {:>6} {:>5} {:>5} {:>5} {:>6.1} s{}",
         r.scene,
         v.name,
         m.as_ref().map_or("—".into(), |m| m["r@1"].to_string()),
@@ -115,7 +118,9 @@ pub fn print_row(r: &SceneRow, v: &Variant) {
         f("he_deg", "median"),
         f("msr", "10"),
         opt(r.peak),
+        opt(r.margin),
         opt(r.agreement),
+        opt(r.rival),
         opt(r.confidence),
         r.seconds,
         r.error
@@ -159,7 +164,7 @@ pub fn per_scene_json(run: &SuiteRun) -> Vec<Value> {
         .iter()
         .map(|r| json!({
             "scene": r.scene, "variant": run.variants[r.variant].name, "score": scene_metrics(r),
-            "peak": r.peak, "agreement": r.agreement, "confidence": r.confidence,
+            "peak": r.peak, "margin": r.margin, "rival": r.rival, "agreement": r.agreement, "confidence": r.confidence,
             "offset_m": r.offset_m, "seconds": r.seconds, "error": r.error,
         }))
         .collect()

@@ -3,13 +3,21 @@
 //! each aligned with the contender's tile on its own, and up to three other gallery tiles that
 //! cover its place — and the best-confirmed place is the answer (the validation's on a tie).
 
+use super::matcher::RIVAL_SHARE;
 use super::validate::{self, Placement};
+use std::f64::consts::{PI, TAU};
 
 /// Alignment correlations (masked NCC of gradients) mapped to 0 and to 1 in the confidence.
 /// Observed on the standard suite: right placements 0.36–0.70, wrong ones 0.17–0.56, so the
 /// correlation only grades a placement that other evidence supports (README, "Confidence").
 const PEAK_UNSURE: f64 = 0.30;
 const PEAK_SURE: f64 = 0.55;
+/// Margins over the best rival translation mapped to 0 and to 1 (distinctness). Observed: the
+/// standard suite's right answers 0.21–0.41 (one 0.00), its wrong one 0.06; the appearance
+/// tuning split's grid answers −0.08–0.07 (right or wrong: the blocks are alike), its suburbs
+/// 0.17–0.38; the site-removed galleries of both −0.25–0.19 (README, "Confidence").
+const MARGIN_UNSURE: f64 = 0.05;
+const MARGIN_SURE: f64 = 0.25;
 
 /// A check of a contender's place: its tile aligned with one half of the clip, or another
 /// gallery tile aligned with the whole clip.
@@ -25,10 +33,17 @@ pub struct Confirmed {
     pub chosen: usize,
     pub agreement: Option<f64>,
     pub peak: f64,
+    /// The best [`Alignment::margin`](super::matcher::Alignment::margin) among the candidates
+    /// that put the BEV at the place.
+    pub margin: f64,
+    /// The runner-up contender (an index into the candidates) and its [`confidence`] without
+    /// distinctness.
+    pub rival: Option<(usize, f64)>,
+    /// The place's [`confidence`] less the runner-up's (at least 0).
     pub confidence: f64,
 }
 
-/// Weighs up to `n` contenders among the candidates (`tiles`, `peaks` and `placed` per
+/// Weighs up to `n` contenders among the candidates (`tiles`, `peaks`, `margins` and `placed` per
 /// candidate; `chosen` the validation's pick). `covering(place)` lists the other gallery tiles
 /// covering a place and `verdict(contender, check)` aligns one check into a placement.
 #[allow(clippy::too_many_arguments)]
@@ -36,6 +51,7 @@ pub fn confirm(
     tiles: &[usize],
     scores: &[f64],
     peaks: &[f64],
+    margins: &[f64],
     placed: &[Placement],
     chosen: usize,
     tol_m: f64,
@@ -64,7 +80,7 @@ pub fn confirm(
         }
         v
     });
-    contenders
+    let weighed: Vec<Confirmed> = contenders
         .iter()
         .map(|&k| {
             let mut p = placed.to_vec();
@@ -77,26 +93,65 @@ pub fn confirm(
             let agreement = validate::consensus(k, &p, tol_m);
             // The answer is a place: its strength is the best correlation of the candidates
             // that put the BEV there.
-            let peak = validate::agreeing(k, placed, tol_m)
-                .map(|j| peaks[j])
-                .fold(peaks[k], f64::max);
+            let best = |v: &[f64]| {
+                validate::agreeing(k, placed, tol_m)
+                    .map(|j| v[j])
+                    .fold(v[k], f64::max)
+            };
+            let peak = best(peaks);
+            let margin = best(margins);
             Confirmed {
                 chosen: k,
                 agreement,
                 peak,
-                confidence: confidence(agreement, peak),
+                margin,
+                rival: None,
+                confidence: confidence(agreement, peak, margin),
             }
         })
+        .collect();
+    // The best-confirmed place (the validation's on a tie), sure by as much as it leads the
+    // next: two places that the checks confirm alike (a street grid's blocks, whose halves and
+    // neighbouring tiles agree with either) are a guess between them.
+    let best = weighed
+        .iter()
+        .copied()
         .reduce(|a, b| if b.confidence > a.confidence { b } else { a })
-        .expect("the validation's choice is always a contender")
+        .expect("the validation's choice is always a contender");
+    // A rival is judged by its checks and correlation alone: a place as well confirmed is a
+    // rival however ambiguous it is itself.
+    // Places within the matcher's rival radius of the answer (and 5° of its heading) are the
+    // answer itself, a few metres apart, not rivals.
+    let a = placed[best.chosen];
+    let near = |c: &&Confirmed| {
+        let b = placed[c.chosen];
+        let d = (a.east_north[0] - b.east_north[0]).hypot(a.east_north[1] - b.east_north[1]);
+        let dt = (a.theta - b.theta + PI).rem_euclid(TAU) - PI;
+        d <= RIVAL_SHARE * (a.footprint[2] - a.footprint[0]) && dt.abs() <= 5f64.to_radians()
+    };
+    let rival = weighed
+        .iter()
+        .filter(|c| c.chosen != best.chosen && !near(c))
+        .map(|c| (c.chosen, confidence(c.agreement, c.peak, f64::INFINITY)))
+        .reduce(|a, b| if b.1 > a.1 { b } else { a });
+    Confirmed {
+        rival,
+        confidence: (best.confidence - rival.map_or(0.0, |r| r.1)).max(0.0),
+        ..best
+    }
 }
 
 /// Absolute evidence only (the softmax is relative to whatever else was retrieved): the share of
 /// the verdicts covering the place that agree (0.5 when none covers it) times
-/// `0.5 + 0.5 · strength`, the place's best correlation between `PEAK_UNSURE` and `PEAK_SURE`.
-pub fn confidence(agreement: Option<f64>, peak: f64) -> f64 {
-    let strength = ((peak - PEAK_UNSURE) / (PEAK_SURE - PEAK_UNSURE)).clamp(0.0, 1.0);
-    agreement.unwrap_or(0.5) * (0.5 + 0.5 * strength)
+/// `0.5 + 0.5 · strength`, the place's best correlation between `PEAK_UNSURE` and `PEAK_SURE`,
+/// times its distinctness, its margin over the best rival translation in its tile between
+/// `MARGIN_UNSURE` and `MARGIN_SURE`: a place that another fits as well is a guess between
+/// them however well both correlate, and the checks cannot tell them apart either (both halves
+/// of the clip and the neighbouring tiles see the same repeating pattern).
+pub fn confidence(agreement: Option<f64>, peak: f64, margin: f64) -> f64 {
+    let ramp = |v: f64, lo: f64, hi: f64| ((v - lo) / (hi - lo)).clamp(0.0, 1.0);
+    let strength = ramp(peak, PEAK_UNSURE, PEAK_SURE);
+    agreement.unwrap_or(0.5) * (0.5 + 0.5 * strength) * ramp(margin, MARGIN_UNSURE, MARGIN_SURE)
 }
 
 #[cfg(test)]
@@ -107,20 +162,22 @@ mod tests {
         Placement {
             east_north: [x, 0.0],
             theta: 0.5,
-            footprint: [-1000.0, -1000.0, 1000.0, 1000.0],
+            footprint: [-600.0, -600.0, 600.0, 600.0],
         }
     }
 
     #[test]
     fn the_best_confirmed_place_wins_and_the_validation_keeps_a_tie() {
-        // Candidate 0 (the validation's choice) at 0 m, candidate 1 at 100 m; no other gallery
-        // tile covers either place, and each half's verdict is where `halves` puts it.
-        let run = |n: usize, halves: [[f64; 2]; 2]| {
+        // Candidate 0 (the validation's choice) at 0 m, candidate 1 at 150 m, correlating at
+        // `peaks`; no other gallery tile covers either place, and each half's verdict is where
+        // `halves` puts it.
+        let run = |n: usize, halves: [[f64; 2]; 2], peaks: [f64; 2]| {
             confirm(
                 &[10, 11],
                 &[0.9, 0.5],
-                &[0.4, 0.4],
-                &[at(0.0), at(100.0)],
+                &peaks,
+                &[0.3, 0.3],
+                &[at(0.0), at(150.0)],
                 0,
                 5.0,
                 n,
@@ -131,25 +188,32 @@ mod tests {
                 },
             )
         };
-        // Only the second place's halves agree with it.
-        let c = run(3, [[40.0, -60.0], [101.0, 99.0]]);
+        // Only the second place's halves agree with it, and it correlates 0.2 better.
+        let c = run(3, [[40.0, -60.0], [151.0, 149.0]], [0.3, 0.5]);
         assert_eq!(c.chosen, 1);
         // Each candidate's footprint covers the other's place, so candidate 0 is the one verdict
         // against besides its two halves: 2 of 3 agree.
         assert_eq!(c.agreement, Some(2.0 / 3.0));
-        assert!((c.confidence - 2.0 / 3.0 * (0.5 + 0.5 * 0.4)).abs() < 1e-12);
-        // Both confirmed alike (and correlating alike): the validation's choice stays.
-        let c = run(3, [[1.0, -1.0], [101.0, 99.0]]);
-        assert_eq!(c.chosen, 0);
+        // Its halves' and candidate 0's verdicts, none for candidate 0: it leads by all it has.
+        assert_eq!(c.rival, Some((0, 0.0)));
+        let want = 2.0 / 3.0 * (0.5 + 0.5 * 0.8);
+        assert!((c.confidence - want).abs() < 1e-12, "{c:?}");
+        // Both confirmed alike and correlating alike: the validation's choice stays, and it
+        // leads by nothing.
+        let c = run(3, [[1.0, -1.0], [151.0, 149.0]], [0.4, 0.4]);
+        assert_eq!((c.chosen, c.confidence), (0, 0.0));
         // One contender: the validation's choice, however it is confirmed.
-        let one = run(1, [[40.0, -60.0], [101.0, 99.0]]);
+        let one = run(1, [[40.0, -60.0], [151.0, 149.0]], [0.3, 0.5]);
         assert_eq!((one.chosen, one.agreement), (0, Some(0.0)));
     }
 
     #[test]
-    fn confidence_follows_agreement_and_strength() {
-        assert_eq!(confidence(None, 0.0), 0.25);
-        assert_eq!(confidence(Some(1.0), 1.0), 1.0);
-        assert!((confidence(Some(0.5), 0.425) - 0.5 * 0.75).abs() < 1e-12);
+    fn confidence_follows_agreement_strength_and_distinctness() {
+        assert_eq!(confidence(None, 0.0, 1.0), 0.25);
+        assert_eq!(confidence(Some(1.0), 1.0, 1.0), 1.0);
+        assert!((confidence(Some(0.5), 0.425, 0.3) - 0.5 * 0.75).abs() < 1e-12);
+        // A place that a rival fits as well is not sure, however strong and agreed.
+        assert_eq!(confidence(Some(1.0), 1.0, 0.0), 0.0);
+        assert!((confidence(Some(1.0), 1.0, 0.15) - 0.5).abs() < 1e-12);
     }
 }

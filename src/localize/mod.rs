@@ -132,13 +132,18 @@ pub struct Localization {
     /// Per frame of the reconstruction.
     pub frames: Vec<Option<AbsolutePose>>,
     /// In [0, 1]: the agreement of independent placements (0.5 when unknown) times
-    /// `0.5 + 0.5 · strength` ([`confirm::confidence`]).
+    /// `0.5 + 0.5 · strength` times distinctness ([`confirm::confidence`]), less the runner-up
+    /// place's.
     pub confidence: f64,
     /// Where the clip looks on average: the optical axes' mean ground intersection.
     pub look_point: Option<crate::geo::LatLon>,
     /// The share of other candidate tiles covering the chosen place that agree with it
     /// ([`validate::consensus`]); `None` when no other tile covers it.
     pub agreement: Option<f64>,
+    /// The chosen place's [`Alignment::margin`] ([`confirm::Confirmed::margin`]).
+    pub margin: f64,
+    /// The runner-up place's confidence before the lead was taken (`None`: no other contender).
+    pub rival: Option<f64>,
     /// The BEV the chosen candidate was aligned with (north-up after a refinement round).
     pub bev: Bev,
     /// The chosen candidate's map from `bev`'s pixels to its tile's pixels.
@@ -421,6 +426,10 @@ pub fn localize(
             .iter()
             .map(|c| c.0.alignment.map_or(-1.0, |a| f64::from(a.peak)))
             .collect();
+        let margins: Vec<f64> = cands
+            .iter()
+            .map(|c| c.0.alignment.map_or(0.0, |a| f64::from(a.margin)))
+            .collect();
         // In the first round an engine's own terms validate, where it gave them for every
         // candidate.
         let terms = evidence
@@ -474,6 +483,7 @@ pub fn localize(
                 &taken,
                 &cands.iter().map(|c| c.0.score).collect::<Vec<_>>(),
                 &peaks,
+                &margins,
                 &placed,
                 ci,
                 agreement_tol_m(&tiles[cands[ci].0.tile].geo),
@@ -518,6 +528,8 @@ pub fn localize(
             chosen: ci,
             agreement,
             peak,
+            margin,
+            rival,
             confidence,
         } = confirmed;
         if !last {
@@ -558,13 +570,21 @@ pub fn localize(
             crate::geo::from_east_north(g.center, e, n)
         });
         if confidence < 0.3 {
-            warnings.push(format!(
-                "low confidence {confidence:.2}: the chosen place (tile {}) correlates at {peak:.2} at best and {}; the site may not be in the gallery",
-                tiles[c.tile].id,
-                agreement.map_or("no other tile covers that place".into(), |a| format!(
+            let agreed = agreement.map_or("no other tile covers that place".into(), |a| {
+                format!(
                     "{:.0} % of the other tiles covering that place agree",
                     100.0 * a
-                ))
+                )
+            });
+            let runner = rival.map_or(String::new(), |(k, r)| {
+                format!(
+                    "; the place tile {} gives is confirmed at {r:.2}",
+                    tiles[cands[k].0.tile].id
+                )
+            });
+            warnings.push(format!(
+                "low confidence {confidence:.2}: the chosen place (tile {}) correlates at {peak:.2} at best and leads the best other placement in its tile by {margin:.2}, and {agreed}{runner}; the site may not be in the gallery",
+                tiles[c.tile].id,
             ));
         }
         let bev = rasterise(&points, f);
@@ -580,6 +600,8 @@ pub fn localize(
             frames,
             confidence,
             agreement,
+            margin,
+            rival: rival.map(|r| r.1),
             look_point,
             bev,
             bev_to_tile,
@@ -1039,6 +1061,7 @@ mod tests {
             scale: 1.3,
             t: [40.0, -25.0],
             peak: 0.5,
+            margin: 0.2,
             valid_overlap_px: 0,
             inliers: 0,
         };

@@ -33,11 +33,21 @@ pub struct Alignment {
     /// Normalised cross-correlation of the gradient images over the overlap at tile side
     /// ≈ 256 px, in [−1, 1]; comparable across candidate tiles.
     pub peak: f32,
+    /// How much better this translation correlates than any other at the same heading and
+    /// scale more than [`RIVAL_SHARE`] of the tile side away (the masked NCC at tile side
+    /// ≈ 64 px, the chosen one's minus its best rival's; its own NCC when none overlaps):
+    /// near 0 when the tile holds another place the BEV fits as well, a street grid's next
+    /// block for example.
+    pub margin: f32,
     /// Valid BEV pixels that land inside the tile.
     pub valid_overlap_px: usize,
     /// Matched local features that agree on this placement (0 for the correlation matcher).
     pub inliers: usize,
 }
+
+/// Translations nearer the chosen one than this share of the tile side are its own peak's, not
+/// rivals (8 %: 10 m on the suite's 128 m tiles, beyond the 5 m within which placements agree).
+pub const RIVAL_SHARE: f64 = 0.08;
 
 /// Tile side (pixels) of the final level; the spectrum/first refinement level and the
 /// screening level have half and a quarter of it.
@@ -64,8 +74,9 @@ const MIN_SCOUT_SIDE: usize = 24;
 /// alongside the searched hypotheses; the best NCC still wins.
 pub fn align(bev: &Raster, tile: &RgbImage, hint: Option<Similarity2>) -> Option<Alignment> {
     let mut fft = FftPlanner::<f32>::new();
-    let (peak, sim) = Pair::new(bev, tile, &mut fft)?.align(hint, &mut fft)?;
-    alignment(bev, tile, peak, &sim)
+    let pair = Pair::new(bev, tile, &mut fft)?;
+    let (peak, sim) = pair.align(hint, &mut fft)?;
+    alignment(bev, tile, &pair, peak, &sim, &mut fft)
 }
 
 /// Scores a placement found elsewhere (the learned matcher's): the same Gauss–Newton refinement
@@ -83,15 +94,23 @@ pub fn verify(bev: &Raster, tile: &RgbImage, at: Similarity2) -> Option<Alignmen
     let sim = refine(&pair.fine, sim, 8)?;
     let peak = ncc(&pair.fine, &sim)?;
     let theta = sim.theta.rem_euclid(2.0 * PI);
-    alignment(bev, tile, peak, &Sim { theta, ..sim })
+    alignment(bev, tile, &pair, peak, &Sim { theta, ..sim }, &mut fft)
 }
 
-fn alignment(bev: &Raster, tile: &RgbImage, peak: f64, sim: &Sim) -> Option<Alignment> {
+fn alignment(
+    bev: &Raster,
+    tile: &RgbImage,
+    pair: &Pair,
+    peak: f64,
+    sim: &Sim,
+    fft: &mut FftPlanner<f32>,
+) -> Option<Alignment> {
     Some(Alignment {
         theta: sim.theta,
         scale: sim.scale,
         t: sim.t,
         peak: peak as f32,
+        margin: pair.margin(sim, fft) as f32,
         valid_overlap_px: overlap(bev, bev.checked_mask()?, tile, sim),
         inliers: 0,
     })
@@ -187,6 +206,23 @@ impl Pair {
         let peak = ncc(&self.fine, &sim)?;
         let theta = sim.theta.rem_euclid(2.0 * PI);
         Some((peak, Sim { theta, ..sim }))
+    }
+}
+
+impl Pair {
+    /// [`Alignment::margin`] of `sim`, on the coarse level's surface at its heading and scale.
+    fn margin(&self, sim: &Sim, fft: &mut FftPlanner<f32>) -> f64 {
+        let level = &self.coarse;
+        let Some(s) = Surface::new(level, &self.spectra, sim.theta, sim.scale, fft) else {
+            return 0.0;
+        };
+        let far = (RIVAL_SHARE * level.tile.w().max(level.tile.h()) as f64).max(3.0);
+        let (at, rival) = s.rival(s.tau(sim, level.factor), 1.5, far);
+        match (at.is_nan(), rival.is_nan()) {
+            (true, _) => 0.0,
+            (false, true) => at,
+            (false, false) => at - rival,
+        }
     }
 }
 
@@ -568,140 +604,224 @@ fn screen(
     scale: f64,
     fft: &mut FftPlanner<f32>,
 ) -> Option<(f64, Sim)> {
-    let tile = &level.tile;
-    let (sn, cs) = theta.sin_cos();
-    // Tile corners in BEV coordinates (up to translation): x_b = R^T x_t / s.
-    let to_bev = |x: f64, y: f64| [(cs * x + sn * y) / scale, (-sn * x + cs * y) / scale];
-    let corners = [
-        (0.0, 0.0),
-        (tile.w() as f64, 0.0),
-        (0.0, tile.h() as f64),
-        (tile.w() as f64, tile.h() as f64),
-    ]
-    .map(|(x, y)| to_bev(x, y));
-    let ox = corners
-        .iter()
-        .map(|c| c[0])
-        .fold(f64::INFINITY, f64::min)
-        .floor();
-    let oy = corners
-        .iter()
-        .map(|c| c[1])
-        .fold(f64::INFINITY, f64::min)
-        .floor();
-    let tw = (corners
-        .iter()
-        .map(|c| c[0])
-        .fold(f64::NEG_INFINITY, f64::max)
-        - ox)
-        .ceil() as usize
-        + 1;
-    let th = (corners
-        .iter()
-        .map(|c| c[1])
-        .fold(f64::NEG_INFINITY, f64::max)
-        - oy)
-        .ceil() as usize
-        + 1;
-    let (nw, nh) = (spectra.nw, spectra.nh);
-    let n = nw * nh;
-    if tw >= nw || th >= nh {
-        return None;
-    }
-    let zero = Cx::new(0.0, 0.0);
-    // Template: tile edges resampled on the BEV grid, pixel q ↔ x_b = q + (ox, oy).
-    let mut g = vec![zero; n];
-    let mut g2 = vec![zero; n];
-    let mut mg = vec![zero; n];
-    let mut g_count = 0.0f64;
-    for y in 0..th {
-        for x in 0..tw {
-            let bx = x as f64 + 0.5 + ox;
-            let by = y as f64 + 0.5 + oy;
-            let tx = scale * (cs * bx - sn * by);
-            let ty = scale * (sn * bx + cs * by);
-            let (Some(v), Some(m)) = (
-                tile.edge.sample(tx as f32, ty as f32),
-                tile.valid.sample(tx as f32, ty as f32),
-            ) else {
-                continue;
-            };
-            if m < 0.999 {
-                continue;
-            }
-            let i = y * nw + x;
-            g[i].re = v;
-            g2[i].re = v * v;
-            mg[i].re = 1.0;
-            g_count += 1.0;
+    let s = Surface::new(level, spectra, theta, scale, fft)?;
+    let (r, k) = s.best()?;
+    Some((r, s.sim(s.shift(k), level.factor)))
+}
+
+/// The masked NCC of the tile edges (resampled at one heading and scale on the BEV grid) at
+/// every BEV translation; NaN where the overlap is too small.
+struct Surface {
+    r: Vec<f32>,
+    nw: usize,
+    nh: usize,
+    tw: usize,
+    th: usize,
+    origin: [f64; 2],
+    theta: f64,
+    scale: f64,
+}
+
+impl Surface {
+    fn new(
+        level: &Level,
+        spectra: &BevSpectra,
+        theta: f64,
+        scale: f64,
+        fft: &mut FftPlanner<f32>,
+    ) -> Option<Surface> {
+        let tile = &level.tile;
+        let (sn, cs) = theta.sin_cos();
+        // Tile corners in BEV coordinates (up to translation): x_b = R^T x_t / s.
+        let to_bev = |x: f64, y: f64| [(cs * x + sn * y) / scale, (-sn * x + cs * y) / scale];
+        let corners = [
+            (0.0, 0.0),
+            (tile.w() as f64, 0.0),
+            (0.0, tile.h() as f64),
+            (tile.w() as f64, tile.h() as f64),
+        ]
+        .map(|(x, y)| to_bev(x, y));
+        let lo = |i: usize| corners.iter().map(|c| c[i]).fold(f64::INFINITY, f64::min);
+        let hi = |i: usize| {
+            corners
+                .iter()
+                .map(|c| c[i])
+                .fold(f64::NEG_INFINITY, f64::max)
+        };
+        let (ox, oy) = (lo(0).floor(), lo(1).floor());
+        let tw = (hi(0) - ox).ceil() as usize + 1;
+        let th = (hi(1) - oy).ceil() as usize + 1;
+        let (nw, nh) = (spectra.nw, spectra.nh);
+        let n = nw * nh;
+        if tw >= nw || th >= nh {
+            return None;
         }
-    }
-    let f_count = spectra.count;
-    if g_count < 16.0 || f_count < 16.0 {
-        return None;
-    }
-    for d in [&mut g, &mut g2, &mut mg] {
-        fft2_rows(d, nw, nh, th, false, fft);
-    }
-    let (f, f2, mf) = (&spectra.f, &spectra.f2, &spectra.mf);
-    // Two real correlations per complex inverse: IFFT(A + iB) = a + ib.
-    let corr_pair = |a: (&[Cx], &[Cx]), b: (&[Cx], &[Cx]), fft: &mut FftPlanner<f32>| {
-        let mut d: Vec<Cx> = (0..n)
-            .map(|k| a.0[k] * a.1[k].conj() + Cx::new(0.0, 1.0) * (b.0[k] * b.1[k].conj()))
+        let zero = Cx::new(0.0, 0.0);
+        // Template: tile edges resampled on the BEV grid, pixel q ↔ x_b = q + (ox, oy).
+        let mut g = vec![zero; n];
+        let mut g2 = vec![zero; n];
+        let mut mg = vec![zero; n];
+        let mut g_count = 0.0f64;
+        for y in 0..th {
+            for x in 0..tw {
+                let bx = x as f64 + 0.5 + ox;
+                let by = y as f64 + 0.5 + oy;
+                let tx = scale * (cs * bx - sn * by);
+                let ty = scale * (sn * bx + cs * by);
+                let (Some(v), Some(m)) = (
+                    tile.edge.sample(tx as f32, ty as f32),
+                    tile.valid.sample(tx as f32, ty as f32),
+                ) else {
+                    continue;
+                };
+                if m < 0.999 {
+                    continue;
+                }
+                let i = y * nw + x;
+                g[i].re = v;
+                g2[i].re = v * v;
+                mg[i].re = 1.0;
+                g_count += 1.0;
+            }
+        }
+        let f_count = spectra.count;
+        if g_count < 16.0 || f_count < 16.0 {
+            return None;
+        }
+        for d in [&mut g, &mut g2, &mut mg] {
+            fft2_rows(d, nw, nh, th, false, fft);
+        }
+        let (f, f2, mf) = (&spectra.f, &spectra.f2, &spectra.mf);
+        // Two real correlations per complex inverse: IFFT(A + iB) = a + ib.
+        let corr_pair = |a: (&[Cx], &[Cx]), b: (&[Cx], &[Cx]), fft: &mut FftPlanner<f32>| {
+            let mut d: Vec<Cx> = (0..n)
+                .map(|k| a.0[k] * a.1[k].conj() + Cx::new(0.0, 1.0) * (b.0[k] * b.1[k].conj()))
+                .collect();
+            fft2(&mut d, nw, nh, true, fft);
+            d
+        };
+        let p1 = corr_pair((f, &g), (f, &mg), fft);
+        let p2 = corr_pair((mf, &g), (f2, &mg), fft);
+        let p3 = corr_pair((mf, &g2), (mf, &mg), fft);
+        let norm = 1.0 / n as f64;
+        let min_overlap = 0.35 * g_count.min(f_count);
+        let r = (0..n)
+            .map(|k| {
+                let cnt = f64::from(p3[k].im) * norm;
+                let (sfg, sf) = (f64::from(p1[k].re) * norm, f64::from(p1[k].im) * norm);
+                let (sg, sf2) = (f64::from(p2[k].re) * norm, f64::from(p2[k].im) * norm);
+                let sg2 = f64::from(p3[k].re) * norm;
+                let vf = sf2 - sf * sf / cnt;
+                let vg = sg2 - sg * sg / cnt;
+                if cnt < min_overlap || vf <= 1e-9 || vg <= 1e-9 {
+                    return f32::NAN;
+                }
+                ((sfg - sf * sg / cnt) / (vf * vg).sqrt()) as f32
+            })
             .collect();
-        fft2(&mut d, nw, nh, true, fft);
-        d
-    };
-    let p1 = corr_pair((f, &g), (f, &mg), fft);
-    let p2 = corr_pair((mf, &g), (f2, &mg), fft);
-    let p3 = corr_pair((mf, &g2), (mf, &mg), fft);
-    let norm = 1.0 / n as f64;
-    let min_overlap = 0.35 * g_count.min(f_count);
-    let mut best: Option<(f64, i64, i64)> = None;
-    for ty in 0..nh {
-        for tx in 0..nw {
-            let k = ty * nw + tx;
-            let cnt = f64::from(p3[k].im) * norm;
-            if cnt < min_overlap {
-                continue;
-            }
-            let (sfg, sf) = (f64::from(p1[k].re) * norm, f64::from(p1[k].im) * norm);
-            let (sg, sf2) = (f64::from(p2[k].re) * norm, f64::from(p2[k].im) * norm);
-            let sg2 = f64::from(p3[k].re) * norm;
-            let vf = sf2 - sf * sf / cnt;
-            let vg = sg2 - sg * sg / cnt;
-            if vf <= 1e-9 || vg <= 1e-9 {
-                continue;
-            }
-            let r = (sfg - sf * sg / cnt) / (vf * vg).sqrt();
-            if best.is_none_or(|b| r > b.0) {
-                let sx = if tx >= nw - tw {
-                    tx as i64 - nw as i64
-                } else {
-                    tx as i64
-                };
-                let sy = if ty >= nh - th {
-                    ty as i64 - nh as i64
-                } else {
-                    ty as i64
-                };
-                best = Some((r, sx, sy));
-            }
-        }
-    }
-    let (r, sx, sy) = best?;
-    // Template pixel q sits on BEV pixel q + τ: x_t = s·R·(x_b − τ + o) ⇒ t = s·R·(o − τ).
-    let (dx, dy) = (ox - sx as f64, oy - sy as f64);
-    let t_level = [scale * (cs * dx - sn * dy), scale * (sn * dx + cs * dy)];
-    let f_full = level.factor;
-    Some((
-        r,
-        Sim {
+        Some(Surface {
+            r,
+            nw,
+            nh,
+            tw,
+            th,
+            origin: [ox, oy],
             theta,
             scale,
-            t: [t_level[0] * f_full, t_level[1] * f_full],
-        },
-    ))
+        })
+    }
+
+    /// The best NCC and its index (the first of equals).
+    fn best(&self) -> Option<(f64, usize)> {
+        let mut best: Option<(f64, usize)> = None;
+        for (k, &r) in self.r.iter().enumerate() {
+            if !r.is_nan() && best.is_none_or(|b| f64::from(r) > b.0) {
+                best = Some((f64::from(r), k));
+            }
+        }
+        best
+    }
+
+    /// The BEV translation τ (pixels at this level) of index `k`, wrapped to negative shifts.
+    fn shift(&self, k: usize) -> [i64; 2] {
+        let (tx, ty) = (k % self.nw, k / self.nw);
+        let wrap = |v: usize, n: usize, t: usize| {
+            if v >= n - t {
+                v as i64 - n as i64
+            } else {
+                v as i64
+            }
+        };
+        [wrap(tx, self.nw, self.tw), wrap(ty, self.nh, self.th)]
+    }
+
+    /// The similarity (full-resolution pixels) of translation `tau` at a level `factor`.
+    fn sim(&self, tau: [i64; 2], factor: f64) -> Sim {
+        // Template pixel q sits on BEV pixel q + τ: x_t = s·R·(x_b − τ + o) ⇒ t = s·R·(o − τ).
+        let (sn, cs) = self.theta.sin_cos();
+        let (dx, dy) = (
+            self.origin[0] - tau[0] as f64,
+            self.origin[1] - tau[1] as f64,
+        );
+        let t = [
+            self.scale * (cs * dx - sn * dy),
+            self.scale * (sn * dx + cs * dy),
+        ];
+        Sim {
+            theta: self.theta,
+            scale: self.scale,
+            t: [t[0] * factor, t[1] * factor],
+        }
+    }
+
+    /// The translation τ (pixels at this level) of a similarity, the inverse of [`Self::sim`].
+    fn tau(&self, sim: &Sim, factor: f64) -> [f64; 2] {
+        let (sn, cs) = self.theta.sin_cos();
+        let t = [
+            sim.t[0] / factor / self.scale,
+            sim.t[1] / factor / self.scale,
+        ];
+        // o − τ = Rᵀ t / s.
+        let d = [cs * t[0] + sn * t[1], -sn * t[0] + cs * t[1]];
+        [self.origin[0] - d[0], self.origin[1] - d[1]]
+    }
+
+    /// The NCC nearest `tau` (within `near` pixels) and the best local maximum farther than
+    /// `far` pixels from it (NaN when there is none): how much better the placement fits than
+    /// any other at this heading and scale.
+    fn rival(&self, tau: [f64; 2], near: f64, far: f64) -> (f64, f64) {
+        let (nw, nh) = (self.nw, self.nh);
+        let (mut at, mut rival) = (f64::NAN, f64::NAN);
+        for k in 0..self.r.len() {
+            let r = self.r[k];
+            if r.is_nan() {
+                continue;
+            }
+            let [sx, sy] = self.shift(k);
+            let d = (sx as f64 - tau[0]).hypot(sy as f64 - tau[1]);
+            let r = f64::from(r);
+            if d <= near {
+                at = if at.is_nan() { r } else { at.max(r) };
+                continue;
+            }
+            if d <= far || !(rival.is_nan() || r > rival) {
+                continue;
+            }
+            let (x, y) = (k % nw, k / nw);
+            let peak = (-1i64..=1).all(|dy| {
+                (-1i64..=1).all(|dx| {
+                    let xx = (x as i64 + dx).rem_euclid(nw as i64) as usize;
+                    let yy = (y as i64 + dy).rem_euclid(nh as i64) as usize;
+                    let q = self.r[yy * nw + xx];
+                    q.is_nan() || q <= self.r[k]
+                })
+            });
+            if peak {
+                rival = r;
+            }
+        }
+        (at, rival)
+    }
 }
 
 /// Gauss–Newton on `gain·B(P·(x_t − c) + q) + offset − T(x_t)` over valid tile pixels, with
@@ -1039,6 +1159,45 @@ mod tests {
         assert!(b.peak >= searched.peak - 1e-6, "{b:?} {searched:?}");
         let (dth, _, dt) = errors(&b, &pb, 512.0);
         assert!(dth < 2.0 && dt < 3.0, "{dth} {dt}");
+    }
+
+    /// A 512 px BEV of 16 px lots, each built over or not by a hash of its index (reduced
+    /// modulo 4 in both axes when `period`: a 64 px street grid of identical blocks), with a
+    /// road between blocks; and its centre 256 px as the tile.
+    fn lots(period: bool) -> (Raster, RgbImage) {
+        let bev = RgbImage::from_fn(512, 512, |x, y| {
+            let (mut i, mut j) = (u64::from(x / 16), u64::from(y / 16));
+            if period {
+                (i, j) = (i % 4, j % 4);
+            }
+            let h = ((i * 0x9E37_79B9) ^ (j * 0x85EB_CA6B)).wrapping_mul(0xC2B2_AE35) >> 7;
+            let road = x % 64 < 6 || y % 64 < 6;
+            let v = if road {
+                40
+            } else if h % 3 == 0 {
+                210
+            } else {
+                110
+            };
+            image::Rgb([v, v, v])
+        });
+        let tile = image::imageops::crop_imm(&bev, 128, 128, 256, 256).to_image();
+        (Raster::full(bev), tile)
+    }
+
+    #[test]
+    fn the_margin_is_small_where_the_tile_repeats_and_large_where_it_does_not() {
+        let (unique, tile) = lots(false);
+        let a = align(&unique, &tile, None).expect("aligns");
+        assert!(
+            (a.t[0] + 128.0).abs() < 1.0 && (a.t[1] + 128.0).abs() < 1.0,
+            "{a:?}"
+        );
+        let (grid, gtile) = lots(true);
+        let b = align(&grid, &gtile, None).expect("aligns");
+        println!("margin unique {:.3}, grid {:.3}", a.margin, b.margin);
+        assert!(a.margin > 0.2, "{a:?}");
+        assert!(b.margin < 0.05, "{b:?}");
     }
 
     #[test]

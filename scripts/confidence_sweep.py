@@ -1,0 +1,51 @@
+#!/usr/bin/env python3
+"""Sensitivity of the confidence's distinctness ramp, recomputed from bench.json rows.
+
+Each row carries the chosen place's agreement, peak and margin; the confidence is recomputed
+for other (MARGIN_UNSURE, MARGIN_SURE) pairs with the formula of src/localize/confirm.rs. The
+choice among contenders is not rerun (it can change with the ramp), so this is an estimate
+around the measured point. A row is right when its median position error is at most 10 m.
+
+usage: scripts/confidence_sweep.py NAME=A/bench.json[,B/bench.json...] [NAME=...]
+(each NAME pools its files' rows: a split and its site-removed run, for example)
+"""
+import json
+import sys
+
+PEAK = (0.30, 0.55)
+RAMPS = [None, (0.0, 0.2), (0.05, 0.2), (0.05, 0.25), (0.05, 0.3), (0.1, 0.25), (0.1, 0.3)]
+
+
+def ramp(v, lo, hi):
+    return min(1.0, max(0.0, (v - lo) / (hi - lo)))
+
+
+def confidence(row, margin_ramp):
+    a = row["agreement"] if row["agreement"] is not None else 0.5
+    distinct = 1.0 if margin_ramp is None else ramp(row["margin"], *margin_ramp)
+    return a * (0.5 + 0.5 * ramp(row["peak"], *PEAK)) * distinct
+
+
+def main():
+    sets = [arg.split("=", 1) for arg in sys.argv[1:]]
+    print("| ramp (unsure, sure) | " + " | ".join(
+        f"{n}: right ≥ 0.3 | {n}: wrong < 0.3" for n, _ in sets) + " |")
+    print("|---" * (1 + 2 * len(sets)) + "|")
+    # Rows without a confidence (not localized) are left out; they carry no answer to flag.
+    for margin_ramp in RAMPS:
+        cells = []
+        for _, path in sets:
+            rows = [r for p in path.split(",") for r in json.load(open(p))["metrics"]["rows"]
+                    if r["confidence"] is not None and r["peak"] is not None]
+            right = [r for r in rows
+                     if r["score"] and (r["score"]["gpe_m"]["median"] or 1e9) <= 10.0]
+            wrong = [r for r in rows if r not in right]
+            ok_right = sum(confidence(r, margin_ramp) >= 0.3 for r in right)
+            ok_wrong = sum(confidence(r, margin_ramp) < 0.3 for r in wrong)
+            cells += [f"{ok_right} of {len(right)}", f"{ok_wrong} of {len(wrong)}"]
+        name = "none" if margin_ramp is None else "%.2f, %.2f" % margin_ramp
+        print(f"| {name} | " + " | ".join(cells) + " |")
+
+
+if __name__ == "__main__":
+    main()
