@@ -1,10 +1,10 @@
 #!/usr/bin/env python3
 """Sensitivity of the confidence's distinctness ramp, recomputed from bench.json rows.
 
-Each row carries the chosen place's agreement, peak and margin; the confidence is recomputed
-for other (MARGIN_UNSURE, MARGIN_SURE) pairs with the formula of src/localize/confirm.rs. The
-choice among contenders is not rerun (it can change with the ramp), so this is an estimate
-around the measured point. A row is right when its median position error is at most 10 m.
+Each row carries the chosen place's agreement, peak and margin and the runner-up's confirmation
+(which does not depend on the ramp); the confidence is recomputed for other (MARGIN_UNSURE,
+MARGIN_SURE) pairs with the formula of src/localize/confirm.rs. The choice among contenders is
+not rerun (it can change with the ramp), so this is an estimate around the measured point. A row is right when its median position error is at most 10 m.
 
 usage: scripts/confidence_sweep.py NAME=A/bench.json[,B/bench.json...] [NAME=...]
 (each NAME pools its files' rows: a split and its site-removed run, for example)
@@ -23,7 +23,8 @@ def ramp(v, lo, hi):
 def confidence(row, margin_ramp):
     a = row["agreement"] if row["agreement"] is not None else 0.5
     distinct = 1.0 if margin_ramp is None else ramp(row["margin"], *margin_ramp)
-    return a * (0.5 + 0.5 * ramp(row["peak"], *PEAK)) * distinct
+    own = a * (0.5 + 0.5 * ramp(row["peak"], *PEAK)) * distinct
+    return max(0.0, own - (row.get("rival") or 0.0))
 
 
 def main():
