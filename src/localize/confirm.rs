@@ -13,7 +13,7 @@ use std::f64::consts::{PI, TAU};
 const PEAK_UNSURE: f64 = 0.30;
 const PEAK_SURE: f64 = 0.55;
 /// Margins over the best rival translation mapped to 0 and to 1 (distinctness). Observed: the
-/// standard suite's right answers 0.21–0.41 (one 0.00), its wrong one 0.06; the appearance
+/// standard suite's right answers 0.19–0.41 (one 0.00), its wrong one 0.06; the appearance
 /// tuning split's grid answers −0.08–0.07 (right or wrong: the blocks are alike), its suburbs
 /// 0.17–0.38; the site-removed galleries of both −0.25–0.19 (README, "Confidence").
 const MARGIN_UNSURE: f64 = 0.05;
