@@ -147,7 +147,7 @@ pub struct SceneRow {
     pub variant: usize,
     pub score: Option<SceneScore>,
     pub confidence: Option<f64>,
-    /// The chosen alignment's correlation.
+    /// The chosen place's correlation (the best of the candidates there).
     pub peak: Option<f64>,
     /// The chosen place's margin over its best rival in its tile.
     pub margin: Option<f64>,
@@ -279,10 +279,7 @@ pub fn run(
                         variant: k,
                         score: crate::metrics::score(&s.scene, &s.footprints, &r, "result").ok(),
                         confidence: loc.as_ref().ok().map(|l| l.confidence),
-                        peak: loc.as_ref().ok().and_then(|l| {
-                            let c = &l.candidates[l.chosen?];
-                            c.alignment.map(|a| f64::from(a.peak))
-                        }),
+                        peak: loc.as_ref().ok().map(|l| l.peak),
                         margin: loc.as_ref().ok().map(|l| l.margin),
                         rival: loc.as_ref().ok().and_then(|l| l.rival),
                         agreement: loc.as_ref().ok().and_then(|l| l.agreement),

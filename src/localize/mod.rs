@@ -140,6 +140,8 @@ pub struct Localization {
     /// The share of other candidate tiles covering the chosen place that agree with it
     /// ([`validate::consensus`]); `None` when no other tile covers it.
     pub agreement: Option<f64>,
+    /// The chosen place's correlation: the best of the candidates that put the BEV there.
+    pub peak: f64,
     /// The chosen place's [`Alignment::margin`] ([`confirm::Confirmed::margin`]).
     pub margin: f64,
     /// The runner-up place's confidence before the lead was taken (`None`: no other contender).
@@ -600,6 +602,7 @@ pub fn localize(
             frames,
             confidence,
             agreement,
+            peak,
             margin,
             rival: rival.map(|r| r.1),
             look_point,
