@@ -5,8 +5,8 @@ Each row carries the chosen place's agreement, peak and margin and the runner-up
 (which does not depend on the ramp); the confidence is recomputed for other (MARGIN_UNSURE,
 MARGIN_SURE) pairs with the formula of src/localize/confirm.rs. The choice among contenders is
 not rerun (it can change with the ramp), so this is an estimate around the measured point.
-Known flaw: a row's `peak` is the chosen candidate's correlation, not the place's best one that
-the confidence uses, so the recomputed figures are off until the bench records the latter. A row is right when its median position error is at most 10 m.
+(Rows written before the bench recorded the place's peak hold the chosen candidate's instead,
+and recompute too low.) A row is right when its median position error is at most 10 m.
 
 usage: scripts/confidence_sweep.py NAME=A/bench.json[,B/bench.json...] [NAME=...]
 (each NAME pools its files' rows: a split and its site-removed run, for example)
