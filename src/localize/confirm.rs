@@ -5,7 +5,6 @@
 
 use super::matcher::RIVAL_SHARE;
 use super::validate::{self, Placement};
-use std::f64::consts::{PI, TAU};
 
 /// Alignment correlations (masked NCC of gradients) mapped to 0 and to 1 in the confidence.
 /// Observed on the standard suite: right placements 0.36–0.70, wrong ones 0.17–0.56, so the
@@ -124,10 +123,8 @@ pub fn confirm(
     // answer itself, a few metres apart, not rivals.
     let a = placed[best.chosen];
     let near = |c: &&Confirmed| {
-        let b = placed[c.chosen];
-        let d = (a.east_north[0] - b.east_north[0]).hypot(a.east_north[1] - b.east_north[1]);
-        let dt = (a.theta - b.theta + PI).rem_euclid(TAU) - PI;
-        d <= RIVAL_SHARE * (a.footprint[2] - a.footprint[0]) && dt.abs() <= 5f64.to_radians()
+        let radius = RIVAL_SHARE * (a.footprint[2] - a.footprint[0]);
+        validate::agree(&a, &placed[c.chosen], radius)
     };
     let rival = weighed
         .iter()

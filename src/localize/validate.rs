@@ -92,7 +92,7 @@ pub struct Placement {
 }
 
 /// Whether two placements put the BEV centre within `tol_m` metres and 5° of each other.
-fn agree(a: &Placement, b: &Placement, tol_m: f64) -> bool {
+pub fn agree(a: &Placement, b: &Placement, tol_m: f64) -> bool {
     let d = (a.east_north[0] - b.east_north[0]).hypot(a.east_north[1] - b.east_north[1]);
     let dt = (a.theta - b.theta + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)
         - std::f64::consts::PI;
