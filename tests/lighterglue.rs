@@ -12,7 +12,7 @@ mod xfeat_fixture;
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::time::Instant;
-use xfeat_fixture::f32s;
+use xfeat_fixture::{case, expected};
 
 use burn::tensor::Device;
 use safetensors::{Dtype, SafeTensors};
@@ -51,51 +51,6 @@ fn fixture() -> Vec<u8> {
             .join("tests/data/xfeat/reference.safetensors"),
     )
     .expect("tests/data/xfeat/reference.safetensors")
-}
-
-fn i64s(st: &SafeTensors, name: &str) -> (Vec<usize>, Vec<i64>) {
-    let t = st
-        .tensor(name)
-        .unwrap_or_else(|_| panic!("fixture key {name}"));
-    assert_eq!(t.dtype(), Dtype::I64, "{name}");
-    let v = t
-        .data()
-        .chunks_exact(8)
-        .map(|c| i64::from_le_bytes(c.try_into().unwrap()))
-        .collect();
-    (t.shape().to_vec(), v)
-}
-
-struct Case {
-    kpts: Vec<[f32; 2]>,
-    desc: Vec<f32>,
-    /// (W, H) of the input image.
-    size: [usize; 2],
-}
-
-fn case(st: &SafeTensors, name: &str) -> Case {
-    let (ks, k) = f32s(st, &format!("{name}.keypoints"));
-    let (ds, desc) = f32s(st, &format!("{name}.descriptors"));
-    assert_eq!(ks[0], ds[0]);
-    assert_eq!(ds[1], 64);
-    let img = st.tensor(&format!("{name}.image_u8")).expect("image");
-    let s = img.shape();
-    Case {
-        kpts: k.chunks_exact(2).map(|p| [p[0], p[1]]).collect(),
-        desc,
-        size: [s[3], s[2]],
-    }
-}
-
-/// The expected matches `(i, j) -> score`.
-fn expected(st: &SafeTensors, key: &str) -> BTreeMap<(usize, usize), f32> {
-    let (ms, m) = i64s(st, &format!("{key}.matches"));
-    let (_, s) = f32s(st, &format!("{key}.match_scores"));
-    assert_eq!(ms[1], 2);
-    m.chunks_exact(2)
-        .zip(s)
-        .map(|(p, s)| ((p[0] as usize, p[1] as usize), s))
-        .collect()
 }
 
 /// Matches only one side has, and the worst score error over the common ones.

@@ -7,6 +7,9 @@ use js_sys::{Function, Map, Reflect, Uint8Array};
 use wasm_bindgen::{JsCast, JsValue};
 use wasm_bindgen_test::*;
 
+mod web_common;
+use web_common::log;
+
 // In a dedicated worker, like the app: the page (and the test runner polling it) stays
 // responsive during the long synchronous stages.
 wasm_bindgen_test_configure!(run_in_dedicated_worker);
@@ -23,10 +26,6 @@ fn demo() -> (String, Map) {
         map.set(&k.as_str().into(), &Uint8Array::from(&v[..]));
     }
     (text, map)
-}
-
-fn log(s: &str) {
-    web_sys::console::log_1(&s.into());
 }
 
 #[wasm_bindgen_test]

@@ -17,6 +17,9 @@ mod vggt_fixture;
 use vggt_fixture::{Output, SCENE_OUTCOME, SCENE_POINTS, error, group, input, scene_config};
 
 // In a dedicated worker: the page (and the test runner polling it) stays responsive.
+mod web_common;
+use web_common::{log, webgpu};
+
 wasm_bindgen_test_configure!(run_in_dedicated_worker);
 
 macro_rules! fixture {
@@ -40,18 +43,6 @@ const SATWISE: &[u8] = fixture!("satwise.safetensors");
 
 /// The tolerance on WebGPU, for every tensor.
 const TOL: f32 = 1e-3;
-
-fn log(s: &str) {
-    web_sys::console::log_1(&s.into());
-}
-
-async fn webgpu() -> Device {
-    let w = uavloc::gpu::wgpu_async()
-        .await
-        .expect("WebGPU adapter (run Chromium with --enable-unsafe-webgpu)");
-    log(&format!("WebGPU adapter: {}", w.adapter));
-    w.device
-}
 
 fn config() -> VggtConfig {
     VggtConfig::from_json(std::str::from_utf8(CONFIG).expect("utf8")).expect("config")

@@ -10,13 +10,16 @@
 
 mod xfeat_fixture;
 use std::collections::HashMap;
-use xfeat_fixture::f32s;
+use xfeat_fixture::{case, expected, f32s};
 
 use burn::tensor::{Device, Tensor, TensorData};
-use safetensors::{Dtype, SafeTensors};
+use safetensors::SafeTensors;
 use uavloc::xfeat::lighterglue::{LighterGlue, Options};
 use uavloc::xfeat::{DIM, DetectOptions, XFeat};
 use wasm_bindgen_test::*;
+
+mod web_common;
+use web_common::{log, webgpu};
 
 wasm_bindgen_test_configure!(run_in_dedicated_worker);
 
@@ -30,18 +33,6 @@ const DENSE_REL_TOL: f32 = 1e-3;
 const SPARSE_TOL: f32 = 1e-3;
 /// Keypoints of each side that must find their twin (GPU float order can flip NMS ties).
 const MIN_MATCHED: f64 = 0.98;
-
-fn log(s: &str) {
-    web_sys::console::log_1(&s.into());
-}
-
-async fn webgpu() -> Device {
-    let w = uavloc::gpu::wgpu_async()
-        .await
-        .expect("WebGPU adapter (run Chromium with --enable-unsafe-webgpu)");
-    log(&format!("WebGPU adapter: {}", w.adapter));
-    w.device
-}
 
 fn image(st: &SafeTensors, case: &str, device: &Device) -> Tensor<4> {
     let v = st.tensor(&format!("{case}.image_u8")).expect("image_u8");
@@ -163,33 +154,6 @@ async fn webgpu_xfeat_reproduces_the_reference() {
     assert!(over.is_empty(), "differ from the reference: {over:?}");
 }
 
-fn i64s(st: &SafeTensors, key: &str) -> Vec<i64> {
-    let v = st
-        .tensor(key)
-        .unwrap_or_else(|_| panic!("fixture key {key}"));
-    assert_eq!(v.dtype(), Dtype::I64, "{key}");
-    v.data()
-        .chunks_exact(8)
-        .map(|c| i64::from_le_bytes(c.try_into().unwrap()))
-        .collect()
-}
-
-/// Keypoints, descriptors and image size `(W, H)` of a fixture case.
-fn case(st: &SafeTensors, name: &str) -> (Vec<[f32; 2]>, Vec<f32>, [usize; 2]) {
-    let (_, k) = f32s(st, &format!("{name}.keypoints"));
-    let (_, d) = f32s(st, &format!("{name}.descriptors"));
-    let s = st
-        .tensor(&format!("{name}.image_u8"))
-        .expect("image")
-        .shape()
-        .to_vec();
-    (
-        k.chunks_exact(2).map(|p| [p[0], p[1]]).collect(),
-        d,
-        [s[3], s[2]],
-    )
-}
-
 #[wasm_bindgen_test]
 async fn webgpu_lighterglue_reproduces_the_reference_matches() {
     if LIGHTERGLUE.is_empty() {
@@ -213,20 +177,15 @@ async fn webgpu_lighterglue_reproduces_the_reference_matches() {
             ("pair0", "cal_a_l", "cal_b_l"),
             ("pair1", "cal_a_l", "cal_a_rot"),
         ] {
-            let (ka, da, sa) = case(&st, a);
-            let (kb, db, sb) = case(&st, b);
+            let (ca, cb) = (case(&st, a), case(&st, b));
             let t = web_time::Instant::now();
             let m = lg
-                .match_async(&ka, &da, sa, &kb, &db, sb)
+                .match_async(&ca.kpts, &ca.desc, ca.size, &cb.kpts, &cb.desc, cb.size)
                 .await
                 .expect("match");
             let ms = t.elapsed().as_secs_f64() * 1e3;
             let key = format!("{pair}{suffix}");
-            let want: HashMap<(usize, usize), f32> = i64s(&st, &format!("{key}.matches"))
-                .chunks_exact(2)
-                .map(|p| (p[0] as usize, p[1] as usize))
-                .zip(f32s(&st, &format!("{key}.match_scores")).1)
-                .collect();
+            let want = expected(&st, &key);
             let mut same = 0;
             let mut worst = 0f32;
             for (p, s) in m.pairs.iter().zip(&m.scores) {
