@@ -103,8 +103,9 @@ pub struct Variant {
 }
 
 /// The default method, or the ablation: 0–3 refinement iterations; the validation's choice
-/// unconfirmed under no / geometric / feature / both scores; the BEV from every point (each with
-/// the base options' refinement rounds).
+/// unconfirmed under no / geometric / feature / both scores; the BEV from every point; each
+/// tile's placement by its own correlation alone, without the mosaic (each with the base
+/// options' refinement rounds).
 pub fn variants(ablation: bool, base: &LocalizeOptions) -> Vec<Variant> {
     let v = |name: String, f: &dyn Fn(&mut LocalizeOptions)| {
         let mut options = base.clone();
@@ -130,6 +131,7 @@ pub fn variants(ablation: bool, base: &LocalizeOptions) -> Vec<Variant> {
         }));
     }
     out.push(v("every point".into(), &|o| o.near_heights = f64::INFINITY));
+    out.push(v("no mosaic".into(), &|o| o.mosaic = false));
     // The matchers, where XFeat's weights are loaded.
     if base.learned.is_some() {
         for m in [Matcher::Correlation, Matcher::Learned, Matcher::Both] {

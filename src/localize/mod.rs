@@ -9,6 +9,7 @@ pub mod confirm;
 pub mod evidence;
 pub mod ground;
 pub mod matcher;
+pub mod mosaic;
 pub mod overlay;
 pub mod validate;
 pub mod vggt;
@@ -53,6 +54,9 @@ pub struct LocalizeOptions {
     pub matcher: Matcher,
     /// The learned matcher's network, for [`Matcher::Learned`] and [`Matcher::Both`].
     pub learned: Option<std::sync::Arc<matcher::learned::Learned>>,
+    /// Each candidate tile's placement chosen among its correlation peaks by the fit of the
+    /// whole BEV to the gallery's mosaic ([`mosaic`]), not by the tile alone.
+    pub mosaic: bool,
 }
 
 /// The BEV-to-tile alignment: the correlation matcher ([`matcher::align`]: heading and scale
@@ -80,6 +84,7 @@ impl Default for LocalizeOptions {
             seed: 11,
             matcher: Matcher::Correlation,
             learned: None,
+            mosaic: true,
         }
     }
 }
@@ -116,6 +121,9 @@ pub struct Candidate {
     pub alignment: Option<Alignment>,
     /// Metres per local unit implied by the alignment.
     pub meters_per_unit: f64,
+    /// Other translations at the alignment's heading and scale that fit the tile nearly as
+    /// well (full tile pixels; [`matcher::alternatives`]), for the [`mosaic`] to weigh.
+    pub alternatives: Vec<Similarity2>,
     pub geometric: f64,
     pub feature: f64,
     pub score: f64,
@@ -364,6 +372,7 @@ pub fn localize(
     // were, and keeps it if it aligns nothing itself.
     let mut previous: Option<Round> = None;
     let aligner = Aligner::new(o);
+    let mosaic = mosaic::Mosaic::new(tiles, tiles[0].geo.center);
     loop {
         let ranking = evidence::rank(&best.iter().map(|b| b.0).collect::<Vec<_>>());
         let top: Vec<usize> = ranking.iter().take(o.top_k).map(|r| r.0).collect();
@@ -405,7 +414,7 @@ pub fn localize(
                 .and_then(|(c, f)| Some((c.alignment?, *f)));
             align_candidate(
                 &aligner, &points, &plane, &centroid, &towards, i, &tiles[i], m, cell, best[i].0,
-                &frame, from,
+                &frame, from, o.mosaic,
             )
         });
         let mut cands = agreeing_hypotheses(aligned, tiles, o.top_k);
@@ -499,12 +508,24 @@ pub fn localize(
                     let m = cands[k].0.meters_per_unit;
                     let (c2, f2) = align_candidate(
                         &aligner, pts, &plane, &centroid, &towards, i, &tiles[i], m, cell,
-                        best[i].0, &frame, None,
+                        best[i].0, &frame, None, false,
                     );
                     placement(&c2, &f2, tiles, g0.center)
                 },
             )
         });
+        // The gallery's mosaic judges the places the tiles alone cannot tell apart.
+        let confirmed = match confirmed {
+            Some(c) if o.mosaic => Some(overrule(
+                c,
+                &mut cands,
+                &mosaic,
+                &points,
+                tiles,
+                &mut warnings,
+            )),
+            c => c,
+        };
         lap("confirmation", &mut t0);
         // A refinement round that aligns nothing keeps the round before it.
         let (this, last) = match (confirmed, previous.take()) {
@@ -918,20 +939,20 @@ impl<'a> Aligner<'a> {
     }
 
     /// The alignment of a BEV raster `r` (drawn from `points` in `frame`) with tile `i` shrunk
-    /// by `ka` (`small`).
+    /// by `ka` (`small`), with `n` [`matcher::alternatives`] of it.
     fn align(
         &self,
         r: &Raster,
         small: &RgbImage,
         hint: Option<Similarity2>,
-        (i, ka): (usize, u32),
+        (i, ka, n): (usize, u32, usize),
         (points, frame): (&[Point], &BevFrame),
-    ) -> Option<Alignment> {
+    ) -> Option<(Alignment, Vec<Similarity2>)> {
         let learned = self
             .learned
             .filter(|_| self.matcher != Matcher::Correlation);
         let Some(l) = learned else {
-            return matcher::align(r, small, hint);
+            return matcher::align_with_alternatives(r, small, hint, n);
         };
         let bev_key = (
             points.as_ptr() as usize,
@@ -960,9 +981,9 @@ impl<'a> Aligner<'a> {
         });
         match self.matcher {
             Matcher::Both if found.is_none_or(|a| a.inliers < MIN_INLIERS) => {
-                matcher::align(r, small, hint)
+                matcher::align_with_alternatives(r, small, hint, n)
             }
-            _ => found,
+            _ => found.map(|a| (a, matcher::alternatives(r, small, sim(&a), n))),
         }
     }
 }
@@ -986,8 +1007,10 @@ fn align_candidate(
     retrieval: f32,
     fallback: &BevFrame,
     earlier: Option<(Alignment, BevFrame)>,
+    alternatives: bool,
 ) -> (Candidate, BevFrame) {
     let g = &tile.geo;
+    let mut others = Vec::new();
     // The points set the BEV's resolution (k tile pixels a cell); the matcher works on a tile
     // of at least ALIGN_SIDE pixels (ka tile pixels a BEV pixel).
     let k = shrink(cell * m, g.meters_per_pixel);
@@ -1017,13 +1040,22 @@ fn align_candidate(
                     ..s
                 }
             });
-            let a = aligner
-                .align(&r, &small, hint, (i, ka), (points, &frame))
-                .map(|a| Alignment {
-                    scale: a.scale * f,
-                    t: a.t.map(|v| v * f),
-                    ..a
-                });
+            let n = if alternatives { ALTERNATIVES } else { 0 };
+            let found = aligner.align(&r, &small, hint, (i, ka, n), (points, &frame));
+            let full = |s: Similarity2| Similarity2 {
+                scale: s.scale * f,
+                t: s.t.map(|v| v * f),
+                ..s
+            };
+            let found = found.map(|(a, alts)| {
+                others = alts.into_iter().map(full).collect();
+                a
+            });
+            let a = found.map(|a| Alignment {
+                scale: a.scale * f,
+                t: a.t.map(|v| v * f),
+                ..a
+            });
             (a, frame)
         }
         None => (
@@ -1039,11 +1071,145 @@ fn align_candidate(
         retrieval,
         alignment,
         meters_per_unit: alignment.map_or(m, |a| a.scale * g.meters_per_pixel / frame.cell),
+        alternatives: others,
         geometric: 0.0,
         feature: 0.0,
         score: 0.0,
     };
     (candidate, frame)
+}
+
+/// Other local maxima of a tile's correlation surface that the mosaic weighs against its best.
+const ALTERNATIVES: usize = 4;
+
+/// The confirmed answer `c`, or the place the mosaic prefers when it is elsewhere ([`arbitrate`]):
+/// that candidate's placement, unconfirmed (confidence 0, with a warning naming both places).
+fn overrule(
+    c: confirm::Confirmed,
+    cands: &mut [(Candidate, BevFrame)],
+    m: &mosaic::Mosaic,
+    points: &[Point],
+    tiles: &[GalleryTile],
+    warnings: &mut Vec<String>,
+) -> confirm::Confirmed {
+    let tol = agreement_tol_m(&tiles[cands[c.chosen].0.tile].geo);
+    let Some((k, s, lead)) = arbitrate(m, cands, c.chosen, points, tiles, tol) else {
+        return c;
+    };
+    let origin = tiles[cands[c.chosen].0.tile].geo.center;
+    let from = placement(&cands[c.chosen].0, &cands[c.chosen].1, tiles, origin);
+    let a = cands[k].0.alignment.expect("an aligned candidate");
+    cands[k].0.alignment = Some(Alignment {
+        theta: s.theta,
+        scale: s.scale,
+        t: s.t,
+        ..a
+    });
+    let to = placement(&cands[k].0, &cands[k].1, tiles, origin);
+    let d = (from.east_north[0] - to.east_north[0]).hypot(from.east_north[1] - to.east_north[1]);
+    warnings.push(format!(
+        "the gallery's mosaic places the BEV with tile {} {d:.0} m from the confirmed place (tile {}), leading every other place by {lead:.3} or more: the answer is that placement, unconfirmed",
+        tiles[cands[k].0.tile].id,
+        tiles[cands[c.chosen].0.tile].id,
+    ));
+    confirm::Confirmed {
+        chosen: k,
+        agreement: None,
+        peak: f64::from(a.peak),
+        margin: 0.0,
+        rival: None,
+        confidence: 0.0,
+    }
+}
+
+/// The place the mosaic prefers among every candidate's placement and its alternatives, all
+/// scored in the chosen candidate's BEV (drawn from `points` at about [`mosaic::SAMPLES`] a
+/// side): each pair duels on the samples both cover and the most duels won wins (then the sum
+/// of leads). Returns the winner (candidate, its similarity) when it is not the chosen place
+/// (`tol_m`), with the least lead it has over any other place.
+fn arbitrate(
+    m: &mosaic::Mosaic,
+    cands: &[(Candidate, BevFrame)],
+    chosen: usize,
+    points: &[Point],
+    tiles: &[GalleryTile],
+    tol_m: f64,
+) -> Option<(usize, Similarity2, f64)> {
+    let f = cands[chosen].1;
+    let q = (f.width / mosaic::SAMPLES).max(1);
+    let coarse = BevFrame {
+        cell: f.cell * f64::from(q),
+        width: f.width / q,
+        height: f.height / q,
+        ..f
+    };
+    let bev = rasterise(points, &coarse);
+    let samples = mosaic::Samples::new(&bev.rgb, &bev.mask);
+    let mut hyps: Vec<(usize, Similarity2)> = Vec::new();
+    for (k, (c, _)) in cands.iter().enumerate() {
+        if let Some(a) = c.alignment {
+            hyps.push((k, sim(&a)));
+            hyps.extend(c.alternatives.iter().map(|s| (k, *s)));
+        }
+    }
+    let placement = |(k, s): &(usize, Similarity2)| -> mosaic::Placement {
+        let (fk, g, c) = (
+            &cands[*k].1,
+            &tiles[cands[*k].0.tile].geo,
+            m.centre(cands[*k].0.tile),
+        );
+        let at = |p: [f64; 2]| {
+            let (e, n) = g.east_north(s.apply(fk.to_px(&coarse.from_px(p)).0));
+            [e + c[0], n + c[1]]
+        };
+        let (o, x, y) = (at([0.0, 0.0]), at([1.0, 0.0]), at([0.0, 1.0]));
+        [
+            x[0] - o[0],
+            y[0] - o[0],
+            o[0],
+            x[1] - o[1],
+            y[1] - o[1],
+            o[1],
+        ]
+    };
+    let placed: Vec<mosaic::Placement> = hyps.iter().map(placement).collect();
+    let grey = samples.grey(samples.spacing(&placed[0]));
+    let drawn: Vec<Option<Vec<f32>>> =
+        crate::par::map(placed.len(), |h| m.render(&samples, &placed[h]));
+    let centre = |p: &mosaic::Placement| {
+        let (x, y) = (
+            f64::from(coarse.width) / 2.0,
+            f64::from(coarse.height) / 2.0,
+        );
+        [p[0] * x + p[1] * y + p[2], p[3] * x + p[4] * y + p[5]]
+    };
+    let apart = |a: usize, b: usize| {
+        let (ca, cb) = (centre(&placed[a]), centre(&placed[b]));
+        (ca[0] - cb[0]).hypot(ca[1] - cb[1]) > tol_m
+    };
+    let n = hyps.len();
+    let mut lead = vec![vec![None; n]; n];
+    for a in 0..n {
+        for b in 0..n {
+            if let (true, Some(x), Some(y)) = (a != b && apart(a, b), &drawn[a], &drawn[b]) {
+                lead[a][b] = mosaic::duel(&grey, x, y);
+            }
+        }
+    }
+    let wins = |a: usize| lead[a].iter().flatten().filter(|v| **v > 0.0).count();
+    let total = |a: usize| lead[a].iter().flatten().sum::<f64>();
+    let best = (0..n).filter(|&a| drawn[a].is_some()).max_by(|&a, &b| {
+        (wins(a), total(a))
+            .partial_cmp(&(wins(b), total(b)))
+            .unwrap_or(std::cmp::Ordering::Equal)
+    })?;
+    let least = lead[best]
+        .iter()
+        .flatten()
+        .copied()
+        .fold(f64::INFINITY, f64::min);
+    let own = hyps.iter().position(|h| h.0 == chosen)?;
+    (apart(best, own)).then_some((hyps[best].0, hyps[best].1, least))
 }
 
 #[cfg(test)]

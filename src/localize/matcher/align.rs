@@ -73,10 +73,26 @@ const MIN_SCOUT_SIDE: usize = 24;
 /// A `hint`, a similarity known from elsewhere (an earlier BEV's alignment), is refined
 /// alongside the searched hypotheses; the best NCC still wins.
 pub fn align(bev: &Raster, tile: &RgbImage, hint: Option<Similarity2>) -> Option<Alignment> {
+    align_with_alternatives(bev, tile, hint, 0).map(|a| a.0)
+}
+
+/// [`align`] with up to `n` [`alternatives`] of its result, from the same pyramid.
+pub fn align_with_alternatives(
+    bev: &Raster,
+    tile: &RgbImage,
+    hint: Option<Similarity2>,
+    n: usize,
+) -> Option<(Alignment, Vec<Similarity2>)> {
     let mut fft = FftPlanner::<f32>::new();
     let pair = Pair::new(bev, tile, &mut fft)?;
     let (peak, sim) = pair.align(hint, &mut fft)?;
-    alignment(bev, tile, &pair, peak, &sim, &mut fft)
+    let a = alignment(bev, tile, &pair, peak, &sim, &mut fft)?;
+    let others = if n > 0 {
+        pair.alternatives(&sim, n, &mut fft)
+    } else {
+        Vec::new()
+    };
+    Some((a, others))
 }
 
 /// Scores a placement found elsewhere (the learned matcher's): the same Gauss–Newton refinement
@@ -95,6 +111,20 @@ pub fn verify(bev: &Raster, tile: &RgbImage, at: Similarity2) -> Option<Alignmen
     let peak = ncc(&pair.fine, &sim)?;
     let theta = sim.theta.rem_euclid(2.0 * PI);
     alignment(bev, tile, &pair, peak, &Sim { theta, ..sim }, &mut fft)
+}
+
+/// Other translations of the tile at `at`'s heading and scale that the BEV fits nearly as well:
+/// up to `n` local maxima of the coarse surface more than [`RIVAL_SHARE`] of the tile side from
+/// `at` and from each other, best first, each refined at the middle level (a street grid's
+/// other blocks, for a judge that sees more than one tile to choose among).
+pub fn alternatives(bev: &Raster, tile: &RgbImage, at: Similarity2, n: usize) -> Vec<Similarity2> {
+    let mut fft = FftPlanner::<f32>::new();
+    let start = Sim {
+        theta: at.theta,
+        scale: at.scale,
+        t: at.t,
+    };
+    Pair::new(bev, tile, &mut fft).map_or(Vec::new(), |p| p.alternatives(&start, n, &mut fft))
 }
 
 fn alignment(
@@ -210,6 +240,24 @@ impl Pair {
 }
 
 impl Pair {
+    /// [`alternatives`] of `at`.
+    fn alternatives(&self, at: &Sim, n: usize, fft: &mut FftPlanner<f32>) -> Vec<Similarity2> {
+        let level = &self.coarse;
+        let Some(s) = Surface::new(level, &self.spectra, at.theta, at.scale, fft) else {
+            return Vec::new();
+        };
+        let far = (RIVAL_SHARE * level.tile.w().max(level.tile.h()) as f64).max(3.0);
+        s.maxima(s.tau(at, level.factor), far, n)
+            .into_iter()
+            .filter_map(|(_, tau)| refine(&self.mid, s.sim(tau, level.factor), 10))
+            .map(|sim| Similarity2 {
+                theta: sim.theta.rem_euclid(2.0 * PI),
+                scale: sim.scale,
+                t: sim.t,
+            })
+            .collect()
+    }
+
     /// [`Alignment::margin`] of `sim`, on the coarse level's surface at its heading and scale.
     fn margin(&self, sim: &Sim, fft: &mut FftPlanner<f32>) -> f64 {
         let level = &self.coarse;
@@ -790,37 +838,59 @@ impl Surface {
     /// `far` pixels from it (NaN when there is none): how much better the placement fits than
     /// any other at this heading and scale.
     fn rival(&self, tau: [f64; 2], near: f64, far: f64) -> (f64, f64) {
-        let (nw, nh) = (self.nw, self.nh);
-        let (mut at, mut rival) = (f64::NAN, f64::NAN);
-        for k in 0..self.r.len() {
-            let r = self.r[k];
-            if r.is_nan() {
-                continue;
+        let at = (0..self.r.len())
+            .filter(|&k| !self.r[k].is_nan() && self.dist(k, tau) <= near)
+            .map(|k| f64::from(self.r[k]))
+            .fold(f64::NAN, f64::max);
+        let rival = self.maxima(tau, far, 1).first().map_or(f64::NAN, |m| m.0);
+        (at, rival)
+    }
+
+    /// Up to `n` local maxima (NCC, translation), best first, each farther than `far` pixels
+    /// from `tau` and from every better one kept.
+    fn maxima(&self, tau: [f64; 2], far: f64, n: usize) -> Vec<(f64, [i64; 2])> {
+        let mut peaks: Vec<(f64, usize)> = (0..self.r.len())
+            .filter(|&k| self.is_peak(k) && self.dist(k, tau) > far)
+            .map(|k| (f64::from(self.r[k]), k))
+            .collect();
+        peaks.sort_by(|a, b| b.0.total_cmp(&a.0));
+        let mut kept: Vec<(f64, [i64; 2])> = Vec::new();
+        for (r, k) in peaks {
+            if kept.len() >= n {
+                break;
             }
-            let [sx, sy] = self.shift(k);
-            let d = (sx as f64 - tau[0]).hypot(sy as f64 - tau[1]);
-            let r = f64::from(r);
-            if d <= near {
-                at = if at.is_nan() { r } else { at.max(r) };
-                continue;
-            }
-            if d <= far || !(rival.is_nan() || r > rival) {
-                continue;
-            }
-            let (x, y) = (k % nw, k / nw);
-            let peak = (-1i64..=1).all(|dy| {
-                (-1i64..=1).all(|dx| {
-                    let xx = (x as i64 + dx).rem_euclid(nw as i64) as usize;
-                    let yy = (y as i64 + dy).rem_euclid(nh as i64) as usize;
-                    let q = self.r[yy * nw + xx];
-                    q.is_nan() || q <= self.r[k]
-                })
-            });
-            if peak {
-                rival = r;
+            let s = self.shift(k);
+            let apart =
+                |o: &(f64, [i64; 2])| ((s[0] - o.1[0]) as f64).hypot((s[1] - o.1[1]) as f64) > far;
+            if kept.iter().all(apart) {
+                kept.push((r, s));
             }
         }
-        (at, rival)
+        kept
+    }
+
+    /// Pixels between translation `k` and `tau`.
+    fn dist(&self, k: usize, tau: [f64; 2]) -> f64 {
+        let [sx, sy] = self.shift(k);
+        (sx as f64 - tau[0]).hypot(sy as f64 - tau[1])
+    }
+
+    /// Whether translation `k` correlates at least as well as its eight neighbours.
+    fn is_peak(&self, k: usize) -> bool {
+        let (nw, nh) = (self.nw, self.nh);
+        let r = self.r[k];
+        if r.is_nan() {
+            return false;
+        }
+        let (x, y) = (k % nw, k / nw);
+        (-1i64..=1).all(|dy| {
+            (-1i64..=1).all(|dx| {
+                let xx = (x as i64 + dx).rem_euclid(nw as i64) as usize;
+                let yy = (y as i64 + dy).rem_euclid(nh as i64) as usize;
+                let q = self.r[yy * nw + xx];
+                q.is_nan() || q <= r
+            })
+        })
     }
 }
 

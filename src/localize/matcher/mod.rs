@@ -9,7 +9,7 @@ pub mod descriptor;
 pub mod keypoints;
 pub mod learned;
 
-pub use align::{Alignment, RIVAL_SHARE, align, verify};
+pub use align::{Alignment, RIVAL_SHARE, align, align_with_alternatives, alternatives, verify};
 pub use descriptor::{FeatureMap, features, pool, query_descriptors, similarity, tile_descriptor};
 
 use image::RgbImage;

@@ -1,0 +1,327 @@
+//! The gallery as one map: a placement of the whole BEV scored against every gallery tile it
+//! overlaps, not the one tile it was aligned with. A tile a little larger than a street block
+//! fits the BEV at each block it resembles; the BEV's whole footprint (several blocks, each
+//! with its own arrangement of roofs) fits the map in one place. The score is the correlation
+//! of locally normalised grey values, not of gradient magnitudes: the blocks of a grid share
+//! their edges and differ in which roofs are bright and which are dark.
+
+use super::GalleryTile;
+use super::matcher::{Plane, Weighted, downsample, normalised_grey, to_weighted};
+use crate::geo::{self, LatLon};
+
+/// Samples across the BEV's longer side when it is scored (about 1.3 m apart on the suites).
+pub const SAMPLES: u32 = 200;
+/// Local normalisation window (Gaussian σ, metres): wider than a roof, so that each roof keeps
+/// its brightness against its block (a window of a roof's half-width leaves its edges alone,
+/// which the blocks share), narrower than the site, so that the lighting's slow changes drop out.
+/// The appearance suite's tuning split gives the same answers at 6 m; the unit test's perfect
+/// imagery tells blocks apart by 0.09 at 6 m, 0.12 at 25 m (README, "The gallery's mosaic").
+const SIGMA_M: f64 = 25.0;
+/// Least share of the BEV's observed samples the gallery must cover for a score.
+const MIN_COVER: f64 = 0.3;
+
+/// A BEV-to-ground map: BEV pixel (full resolution) to metres east/north of the mosaic's
+/// origin, `[e, n] = [a·x + b·y + c, d·x + e·y + f]`.
+pub type Placement = [f64; 6];
+
+/// The gallery's tiles around one origin.
+pub struct Mosaic<'a> {
+    tiles: &'a [GalleryTile],
+    /// Each tile's centre in metres east/north of the origin.
+    centres: Vec<[f64; 2]>,
+}
+
+/// The BEV at the scoring resolution: the observed grey values and the full-resolution pixels
+/// per sample.
+pub struct Samples {
+    bev: Weighted,
+    step: f64,
+}
+
+impl Samples {
+    pub fn new(rgb: &image::RgbImage, mask: &[bool]) -> Samples {
+        let side = rgb.width().max(rgb.height()) as f64;
+        let step = (side / f64::from(SAMPLES)).max(1.0);
+        Samples {
+            bev: downsample(&to_weighted(rgb, Some(mask)), step as f32),
+            step,
+        }
+    }
+
+    /// The window σ in samples `spacing` metres apart.
+    fn sigma_px(&self, spacing: f64) -> f32 {
+        (SIGMA_M / spacing.max(1e-9)) as f32
+    }
+
+    /// The BEV's locally normalised grey values (NaN where unobserved), its samples `spacing`
+    /// metres apart.
+    pub fn grey(&self, spacing: f64) -> Vec<f32> {
+        let g = normalised_grey(&self.bev, self.sigma_px(spacing));
+        let w = &self.bev.weight.data;
+        (0..w.len())
+            .map(|k| if w[k] > 0.0 { g.data[k] } else { f32::NAN })
+            .collect()
+    }
+
+    /// Metres between samples under placement `p`.
+    pub fn spacing(&self, p: &Placement) -> f64 {
+        (p[0] * p[4] - p[1] * p[3]).abs().sqrt() * self.step
+    }
+}
+
+/// How much better the BEV's grey values `bev` correlate with rendering `a` than with `b` over
+/// the samples both cover (`None` when too few do): the duel of two placements on the same
+/// evidence.
+pub fn duel(bev: &[f32], a: &[f32], b: &[f32]) -> Option<f64> {
+    let both: Vec<usize> = (0..bev.len())
+        .filter(|&k| !(bev[k].is_nan() || a[k].is_nan() || b[k].is_nan()))
+        .collect();
+    if both.len() < 64 {
+        return None;
+    }
+    let na = ncc(both.iter().map(|&k| (bev[k], a[k])))?;
+    let nb = ncc(both.iter().map(|&k| (bev[k], b[k])))?;
+    Some(na - nb)
+}
+
+impl<'a> Mosaic<'a> {
+    pub fn new(tiles: &'a [GalleryTile], origin: LatLon) -> Mosaic<'a> {
+        let centres = tiles
+            .iter()
+            .map(|t| {
+                let (e, n) = geo::east_north(origin, t.geo.center);
+                [e, n]
+            })
+            .collect();
+        Mosaic { tiles, centres }
+    }
+
+    /// The gallery's locally normalised grey values under the BEV's observed samples at
+    /// placement `p` (NaN where no tile covers a sample or the BEV saw nothing); `None` when too
+    /// few are covered.
+    pub fn render(&self, s: &Samples, p: &Placement) -> Option<Vec<f32>> {
+        let (w, h) = (s.bev.weight.w, s.bev.weight.h);
+        let at = |x: usize, y: usize| {
+            let (x, y) = ((x as f64 + 0.5) * s.step, (y as f64 + 0.5) * s.step);
+            [p[0] * x + p[1] * y + p[2], p[3] * x + p[4] * y + p[5]]
+        };
+        // Metres between samples, and the tiles that can hold any of them.
+        let spacing = (p[0] * p[4] - p[1] * p[3]).abs().sqrt() * s.step;
+        let corners = [at(0, 0), at(w, 0), at(0, h), at(w, h)];
+        let near: Vec<usize> = (0..self.tiles.len())
+            .filter(|&i| corners_touch(&corners, self.centres[i], self.half(i)))
+            .collect();
+        let mut map = Weighted {
+            chans: vec![Plane::new(w, h), Plane::new(w, h), Plane::new(w, h)],
+            weight: Plane::new(w, h),
+        };
+        let (mut seen, mut covered) = (0usize, 0usize);
+        for y in 0..h {
+            for x in 0..w {
+                let k = y * w + x;
+                if s.bev.weight.data[k] <= 0.0 {
+                    continue;
+                }
+                seen += 1;
+                let Some(rgb) = self.sample(&near, at(x, y), spacing) else {
+                    continue;
+                };
+                covered += 1;
+                for (chan, v) in map.chans.iter_mut().zip(rgb) {
+                    chan.data[k] = v;
+                }
+                map.weight.data[k] = 1.0;
+            }
+        }
+        if (covered as f64) < MIN_COVER * seen as f64 || covered < 64 {
+            return None;
+        }
+        let g = normalised_grey(&map, s.sigma_px(spacing));
+        Some(
+            (0..w * h)
+                .map(|k| {
+                    if map.weight.data[k] > 0.0 {
+                        g.data[k]
+                    } else {
+                        f32::NAN
+                    }
+                })
+                .collect(),
+        )
+    }
+    /// Tile `i`'s centre in metres east/north of the origin.
+    pub fn centre(&self, i: usize) -> [f64; 2] {
+        self.centres[i]
+    }
+
+    /// Half the tile's width and height in metres.
+    fn half(&self, i: usize) -> [f64; 2] {
+        let g = &self.tiles[i].geo;
+        [
+            0.5 * f64::from(g.width) * g.meters_per_pixel,
+            0.5 * f64::from(g.height) * g.meters_per_pixel,
+        ]
+    }
+
+    /// The colour at `en` (metres) of the tile among `near` that holds it farthest from its
+    /// edges, averaged over a box `spacing` metres wide.
+    fn sample(&self, near: &[usize], en: [f64; 2], spacing: f64) -> Option<[f32; 3]> {
+        let inside = |&i: &usize| {
+            let [hw, hh] = self.half(i);
+            let [e, n] = [en[0] - self.centres[i][0], en[1] - self.centres[i][1]];
+            let room = (hw - e.abs()).min(hh - n.abs());
+            (room > 0.0).then_some((room, i))
+        };
+        let (_, i) = near
+            .iter()
+            .filter_map(inside)
+            .max_by(|a, b| a.0.total_cmp(&b.0))?;
+        let g = &self.tiles[i].geo;
+        let px = [
+            (en[0] - self.centres[i][0]) / g.meters_per_pixel + f64::from(g.width) / 2.0,
+            f64::from(g.height) / 2.0 - (en[1] - self.centres[i][1]) / g.meters_per_pixel,
+        ];
+        let d = spacing / g.meters_per_pixel / 3.0;
+        let mut sum = [0.0f32; 3];
+        for dy in [-d, 0.0, d] {
+            for dx in [-d, 0.0, d] {
+                let v = bilinear(&self.tiles[i].image, px[0] + dx, px[1] + dy);
+                for c in 0..3 {
+                    sum[c] += v[c] / 9.0;
+                }
+            }
+        }
+        Some(sum)
+    }
+}
+
+/// Whether the box of `corners` reaches the rectangle of half-sides `half` around `c`.
+fn corners_touch(corners: &[[f64; 2]; 4], c: [f64; 2], half: [f64; 2]) -> bool {
+    let lo = |a: usize| corners.iter().map(|p| p[a]).fold(f64::INFINITY, f64::min);
+    let hi = |a: usize| {
+        corners
+            .iter()
+            .map(|p| p[a])
+            .fold(f64::NEG_INFINITY, f64::max)
+    };
+    (0..2).all(|a| lo(a) <= c[a] + half[a] && hi(a) >= c[a] - half[a])
+}
+
+/// A pixel's colour in [0, 1] at continuous pixel coordinates, clamped into the image.
+fn bilinear(img: &image::RgbImage, x: f64, y: f64) -> [f32; 3] {
+    let (w, h) = (img.width() as f64, img.height() as f64);
+    let fx = (x - 0.5).clamp(0.0, w - 1.0);
+    let fy = (y - 0.5).clamp(0.0, h - 1.0);
+    let (x0, y0) = (fx.floor() as u32, fy.floor() as u32);
+    let (x1, y1) = (
+        (x0 + 1).min(img.width() - 1),
+        (y0 + 1).min(img.height() - 1),
+    );
+    let (ax, ay) = ((fx - f64::from(x0)) as f32, (fy - f64::from(y0)) as f32);
+    let p = |x: u32, y: u32| img.get_pixel(x, y).0.map(|v| f32::from(v) / 255.0);
+    let (a, b, c, d) = (p(x0, y0), p(x1, y0), p(x0, y1), p(x1, y1));
+    std::array::from_fn(|k| {
+        let top = a[k] + ax * (b[k] - a[k]);
+        let bottom = c[k] + ax * (d[k] - c[k]);
+        top + ay * (bottom - top)
+    })
+}
+
+/// The correlation coefficient of pairs; `None` without variance in either.
+fn ncc(pairs: impl Iterator<Item = (f32, f32)>) -> Option<f64> {
+    let (mut n, mut sa, mut sb, mut saa, mut sbb, mut sab) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+    for (a, b) in pairs {
+        let (a, b) = (f64::from(a), f64::from(b));
+        n += 1.0;
+        sa += a;
+        sb += b;
+        saa += a * a;
+        sbb += b * b;
+        sab += a * b;
+    }
+    let va = saa - sa * sa / n;
+    let vb = sbb - sb * sb / n;
+    (n >= 2.0 && va > 1e-12 && vb > 1e-12).then(|| (sab - sa * sb / n) / (va * vb).sqrt())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::localize::absolute::TileGeo;
+    use image::{Rgb, RgbImage};
+
+    /// A 400 m street grid (1 m a pixel) of 100 m blocks, each with four roofs whose
+    /// brightness differs from block to block: alike in their edges, not in their roofs.
+    fn town() -> RgbImage {
+        RgbImage::from_fn(400, 400, |x, y| {
+            let (bx, by, u, v) = (x / 100, y / 100, x % 100, y % 100);
+            if u < 12 || v < 12 {
+                return Rgb([60, 60, 60]);
+            }
+            let (rx, ry) = (u >= 56, v >= 56);
+            let (ru, rv) = (u % 44, v % 44);
+            if (16..40).contains(&ru) && (16..40).contains(&rv) {
+                let mut k = bx * 8 + by * 2 + u32::from(rx) * 32 + u32::from(ry) * 64 + 1;
+                for _ in 0..2 {
+                    k = ((k >> 16) ^ k).wrapping_mul(0x045d_9f3b);
+                }
+                let k = ((k >> 16) ^ k) % 4;
+                let g = [90u8, 140, 190, 240][k as usize];
+                return Rgb([g, g, g]);
+            }
+            Rgb([70, 120, 60])
+        })
+    }
+
+    #[test]
+    fn the_whole_bev_tells_a_block_from_the_next() {
+        let origin = LatLon::new(-45.0, 170.0);
+        let map = town();
+        // Tiles of 150 m every 100 m, north-up, centred on map pixels (cx, cy).
+        let tiles: Vec<GalleryTile> = (0..3)
+            .flat_map(|r| (0..3).map(move |c| (75 + 125 * c, 75 + 125 * r)))
+            .map(|(cx, cy)| GalleryTile {
+                id: format!("{cx}_{cy}"),
+                image: image::imageops::crop_imm(&map, cx - 75, cy - 75, 150, 150).to_image(),
+                geo: TileGeo {
+                    center: geo::from_east_north(
+                        origin,
+                        f64::from(cx) - 200.0,
+                        200.0 - f64::from(cy),
+                    ),
+                    meters_per_pixel: 1.0,
+                    width: 150,
+                    height: 150,
+                },
+            })
+            .collect();
+        let m = Mosaic::new(&tiles, origin);
+        // The BEV: 200 m of the map from pixel (90, 110), seen within a disc.
+        let (bx, by) = (90u32, 110u32);
+        let bev = image::imageops::crop_imm(&map, bx, by, 200, 200).to_image();
+        let mask: Vec<bool> = (0..200 * 200)
+            .map(|k| ((k % 200) as f64 - 100.0).hypot((k / 200) as f64 - 100.0) < 95.0)
+            .collect();
+        let s = Samples::new(&bev, &mask);
+        let at = |dx: f64, dy: f64| -> Placement {
+            [
+                1.0,
+                0.0,
+                f64::from(bx) - 200.0 + dx,
+                0.0,
+                -1.0,
+                200.0 - f64::from(by) + dy,
+            ]
+        };
+        let grey = s.grey(s.spacing(&at(0.0, 0.0)));
+        let truth = m.render(&s, &at(0.0, 0.0)).expect("covered");
+        for (dx, dy) in [(100.0, 0.0), (0.0, -100.0), (-100.0, 100.0)] {
+            let next = m.render(&s, &at(dx, dy)).expect("covered");
+            let lead = duel(&grey, &truth, &next).expect("overlap");
+            assert!(lead > 0.1, "a block ({dx}, {dy}) m away: lead {lead:.3}");
+            assert!(duel(&grey, &next, &truth).expect("overlap") < 0.0);
+        }
+        // Off the gallery: nothing to render.
+        assert!(m.render(&s, &at(5000.0, 0.0)).is_none());
+    }
+}
