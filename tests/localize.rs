@@ -189,3 +189,38 @@ fn a_swapped_site_and_half_a_clip_are_placed_or_flagged() {
     let s3 = scene::load(&dir.path().join("half.json")).unwrap();
     placed_or_flagged("frames 7-15", &s3, &run(&s3, cache.path()));
 }
+
+/// A street-grid orbit of the appearance suite's tuning split (seed 2: satellite sun 90–180°
+/// from the UAV's, roofs turned in hue), whose tiles each fit the BEV as well a block away: the
+/// gallery's mosaic places it on its own block, and without the mosaic it is lost.
+#[test]
+fn a_grid_orbit_is_placed_on_its_own_block_by_the_mosaic() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = SynthConfig {
+        xyz: false,
+        ..uavloc::bench::appearance::config(2)
+    };
+    synth::generate(&cfg, dir.path()).unwrap();
+    let s = scene::load(dir.path()).unwrap();
+    let cache = tempfile::tempdir().unwrap();
+    let with = run(&s, cache.path());
+    let m = score(&s, &with.result);
+    println!(
+        "with the mosaic: {:?}\n{}",
+        with.warnings,
+        metrics::table(&m)
+    );
+    assert!(within_targets(&m), "the grid orbit is not placed");
+    let without = run_with(
+        &s,
+        cache.path(),
+        &LocalizeOptions {
+            mosaic: false,
+            ..LocalizeOptions::default()
+        },
+    );
+    let m = score(&s, &without.result);
+    println!("without: {:?}\n{}", without.warnings, metrics::table(&m));
+    let gpe = m["gpe_m"]["median"].as_f64().unwrap_or(f64::INFINITY);
+    assert!(gpe > 10.0, "placed without the mosaic too ({gpe:.1} m)");
+}

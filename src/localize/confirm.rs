@@ -40,6 +40,9 @@ pub struct Confirmed {
     pub rival: Option<(usize, f64)>,
     /// The place's [`confidence`] less the runner-up's (at least 0).
     pub confidence: f64,
+    /// Whether the gallery's mosaic put the answer elsewhere than this confirmation did
+    /// (the answer is then the mosaic's, unconfirmed).
+    pub overruled: bool,
 }
 
 /// Weighs up to `n` contenders among the candidates (`tiles`, `peaks`, `margins` and `placed` per
@@ -106,6 +109,7 @@ pub fn confirm(
                 margin,
                 rival: None,
                 confidence: confidence(agreement, peak, margin),
+                overruled: false,
             }
         })
         .collect();

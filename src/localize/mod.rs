@@ -554,6 +554,7 @@ pub fn localize(
             margin,
             rival,
             confidence,
+            overruled,
         } = confirmed;
         if !last {
             // Refine: the chosen alignment fixes heading and scale; redraw the BEV north-up at
@@ -592,7 +593,7 @@ pub fn localize(
             let (e, n) = g.east_north(a.apply([x, y]));
             crate::geo::from_east_north(g.center, e, n)
         });
-        if confidence < 0.3 {
+        if confidence < 0.3 && !overruled {
             let agreed = agreement.map_or("no other tile covers that place".into(), |a| {
                 format!(
                     "{:.0} % of the other tiles covering that place agree",
@@ -1108,7 +1109,7 @@ fn overrule(
     let to = placement(&cands[k].0, &cands[k].1, tiles, origin);
     let d = (from.east_north[0] - to.east_north[0]).hypot(from.east_north[1] - to.east_north[1]);
     warnings.push(format!(
-        "the gallery's mosaic places the BEV with tile {} {d:.0} m from the confirmed place (tile {}), leading every other place by {lead:.3} or more: the answer is that placement, unconfirmed",
+        "the gallery's mosaic places the BEV with tile {} {d:.0} m from the confirmed place (tile {}), leading every other place by {lead:.3} or more: the answer is that placement, unconfirmed (low confidence 0.00: neither the clip's halves nor the covering tiles were asked about it)",
         tiles[cands[k].0.tile].id,
         tiles[cands[c.chosen].0.tile].id,
     ));
@@ -1119,6 +1120,7 @@ fn overrule(
         margin: 0.0,
         rival: None,
         confidence: 0.0,
+        overruled: true,
     }
 }
 
