@@ -1124,11 +1124,14 @@ fn overrule(
     }
 }
 
-/// The place the mosaic prefers among every candidate's placement and its alternatives, all
-/// scored in the chosen candidate's BEV (drawn from `points` at about [`mosaic::SAMPLES`] a
-/// side): each pair duels on the samples both cover and the most duels won wins (then the sum
-/// of leads). Returns the winner (candidate, its similarity) when it is not the chosen place
-/// (`tol_m`), with the least lead it has over any other place.
+/// Rounds in which the winner's grid periods (its tile's alternatives less its best) are tried
+/// from the winner both ways, until it stays.
+const PERIOD_ROUNDS: usize = 3;
+
+/// The place the mosaic prefers among every candidate's placement and its alternatives, and the
+/// winner's grid periods away from it, all scored in the chosen candidate's BEV ([`Court`]).
+/// Returns the winner, expressed in the candidate whose tile holds it best, when it is not the
+/// chosen place (`tol_m`), with the least lead it has over any other place.
 fn arbitrate(
     m: &mosaic::Mosaic,
     cands: &[(Candidate, BevFrame)],
@@ -1137,31 +1140,114 @@ fn arbitrate(
     tiles: &[GalleryTile],
     tol_m: f64,
 ) -> Option<(usize, Similarity2, f64)> {
-    let f = cands[chosen].1;
-    let q = (f.width / mosaic::SAMPLES).max(1);
-    let coarse = BevFrame {
-        cell: f.cell * f64::from(q),
-        width: f.width / q,
-        height: f.height / q,
-        ..f
-    };
-    let bev = rasterise(points, &coarse);
-    let samples = mosaic::Samples::new(&bev.rgb, &bev.mask);
-    let mut hyps: Vec<(usize, Similarity2)> = Vec::new();
-    for (k, (c, _)) in cands.iter().enumerate() {
-        if let Some(a) = c.alignment {
-            hyps.push((k, sim(&a)));
-            hyps.extend(c.alternatives.iter().map(|s| (k, *s)));
+    let mut court = Court::new(m, cands, tiles, chosen, points, tol_m);
+    let own = |k: usize| cands[k].0.alignment.map(|a| (k, sim(&a)));
+    let first: Vec<Hyp> = (0..cands.len())
+        .filter_map(own)
+        .flat_map(|(k, s)| {
+            std::iter::once((k, s)).chain(cands[k].0.alternatives.iter().map(move |a| (k, *a)))
+        })
+        .collect();
+    court.add(&first);
+    let (mut best, mut least) = court.verdict()?;
+    for _ in 0..PERIOD_ROUNDS {
+        let (k, s) = court.hyps[best];
+        let Some(base) = own(k) else { break };
+        let o = court.centre(&base);
+        let mpp = tiles[cands[k].0.tile].geo.meters_per_pixel;
+        let shifted: Vec<Hyp> = cands[k]
+            .0
+            .alternatives
+            .iter()
+            .map(|a| {
+                let c = court.centre(&(k, *a));
+                [c[0] - o[0], c[1] - o[1]]
+            })
+            .flat_map(|d| [d, [-d[0], -d[1]]])
+            .map(|d| {
+                let t = [s.t[0] + d[0] / mpp, s.t[1] - d[1] / mpp];
+                (k, Similarity2 { t, ..s })
+            })
+            .collect();
+        if court.add(&shifted) == 0 {
+            break;
+        }
+        let (b, l) = court.verdict()?;
+        let stays = b == best;
+        (best, least) = (b, l);
+        if stays {
+            break;
         }
     }
-    let placement = |(k, s): &(usize, Similarity2)| -> mosaic::Placement {
-        let (fk, g, c) = (
-            &cands[*k].1,
-            &tiles[cands[*k].0.tile].geo,
-            m.centre(cands[*k].0.tile),
-        );
+    let own_place = court.hyps.iter().position(|h| h.0 == chosen)?;
+    if !court.apart(best, own_place) {
+        return None;
+    }
+    let (k, s) = court.holder(court.hyps[best]);
+    Some((k, s, least))
+}
+
+/// A place the mosaic weighs: a candidate and a similarity from its BEV frame's pixels into its
+/// tile's (full pixels).
+type Hyp = (usize, Similarity2);
+
+/// Places rendered from the gallery's mosaic under one BEV (the chosen candidate's, drawn from
+/// the points at about [`mosaic::SAMPLES`] a side), and their duels.
+struct Court<'a> {
+    m: &'a mosaic::Mosaic<'a>,
+    cands: &'a [(Candidate, BevFrame)],
+    tiles: &'a [GalleryTile],
+    coarse: BevFrame,
+    samples: mosaic::Samples,
+    grey: Vec<f32>,
+    tol_m: f64,
+    hyps: Vec<Hyp>,
+    drawn: Vec<Option<Vec<f32>>>,
+}
+
+impl<'a> Court<'a> {
+    fn new(
+        m: &'a mosaic::Mosaic<'a>,
+        cands: &'a [(Candidate, BevFrame)],
+        tiles: &'a [GalleryTile],
+        chosen: usize,
+        points: &[Point],
+        tol_m: f64,
+    ) -> Court<'a> {
+        let f = cands[chosen].1;
+        let q = (f.width / mosaic::SAMPLES).max(1);
+        let coarse = BevFrame {
+            cell: f.cell * f64::from(q),
+            width: f.width / q,
+            height: f.height / q,
+            ..f
+        };
+        let bev = rasterise(points, &coarse);
+        let samples = mosaic::Samples::new(&bev.rgb, &bev.mask);
+        let mut court = Court {
+            m,
+            cands,
+            tiles,
+            coarse,
+            samples,
+            grey: Vec::new(),
+            tol_m,
+            hyps: Vec::new(),
+            drawn: Vec::new(),
+        };
+        if let Some(a) = cands[chosen].0.alignment {
+            let p = court.placement(&(chosen, sim(&a)));
+            court.grey = court.samples.grey(court.samples.spacing(&p));
+        }
+        court
+    }
+
+    /// Coarse BEV pixels to metres east/north of the mosaic's origin under `h`.
+    fn placement(&self, (k, s): &Hyp) -> mosaic::Placement {
+        let (fk, t) = (&self.cands[*k].1, self.cands[*k].0.tile);
+        let (g, c) = (&self.tiles[t].geo, self.m.centre(t));
         let at = |p: [f64; 2]| {
-            let (e, n) = g.east_north(s.apply(fk.to_px(&coarse.from_px(p)).0));
+            let (e, n) = g.east_north(s.apply(fk.to_px(&self.coarse.from_px(p)).0));
             [e + c[0], n + c[1]]
         };
         let (o, x, y) = (at([0.0, 0.0]), at([1.0, 0.0]), at([0.0, 1.0]));
@@ -1173,45 +1259,117 @@ fn arbitrate(
             y[1] - o[1],
             o[1],
         ]
-    };
-    let placed: Vec<mosaic::Placement> = hyps.iter().map(placement).collect();
-    let grey = samples.grey(samples.spacing(&placed[0]));
-    let drawn: Vec<Option<Vec<f32>>> =
-        crate::par::map(placed.len(), |h| m.render(&samples, &placed[h]));
-    let centre = |p: &mosaic::Placement| {
+    }
+
+    /// Where `h` puts the BEV centre (metres east/north of the origin).
+    fn centre(&self, h: &Hyp) -> [f64; 2] {
+        let p = self.placement(h);
         let (x, y) = (
-            f64::from(coarse.width) / 2.0,
-            f64::from(coarse.height) / 2.0,
+            f64::from(self.coarse.width) / 2.0,
+            f64::from(self.coarse.height) / 2.0,
         );
         [p[0] * x + p[1] * y + p[2], p[3] * x + p[4] * y + p[5]]
-    };
-    let apart = |a: usize, b: usize| {
-        let (ca, cb) = (centre(&placed[a]), centre(&placed[b]));
-        (ca[0] - cb[0]).hypot(ca[1] - cb[1]) > tol_m
-    };
-    let n = hyps.len();
-    let mut lead = vec![vec![None; n]; n];
-    for a in 0..n {
-        for b in 0..n {
-            if let (true, Some(x), Some(y)) = (a != b && apart(a, b), &drawn[a], &drawn[b]) {
-                lead[a][b] = mosaic::duel(&grey, x, y);
+    }
+
+    fn apart(&self, a: usize, b: usize) -> bool {
+        let (ca, cb) = (self.centre(&self.hyps[a]), self.centre(&self.hyps[b]));
+        (ca[0] - cb[0]).hypot(ca[1] - cb[1]) > self.tol_m
+    }
+
+    /// Renders the places of `new` that are apart from every place held; returns how many.
+    fn add(&mut self, new: &[Hyp]) -> usize {
+        let mut fresh: Vec<Hyp> = Vec::new();
+        for h in new {
+            let c = self.centre(h);
+            let near = |o: &Hyp| {
+                let d = self.centre(o);
+                (c[0] - d[0]).hypot(c[1] - d[1]) <= self.tol_m
+            };
+            if !self.hyps.iter().chain(&fresh).any(near) {
+                fresh.push(*h);
             }
         }
+        let drawn = crate::par::map(fresh.len(), |i| {
+            self.m.render(&self.samples, &self.placement(&fresh[i]))
+        });
+        self.hyps.extend(&fresh);
+        self.drawn.extend(drawn);
+        fresh.len()
     }
-    let wins = |a: usize| lead[a].iter().flatten().filter(|v| **v > 0.0).count();
-    let total = |a: usize| lead[a].iter().flatten().sum::<f64>();
-    let best = (0..n).filter(|&a| drawn[a].is_some()).max_by(|&a, &b| {
-        (wins(a), total(a))
-            .partial_cmp(&(wins(b), total(b)))
-            .unwrap_or(std::cmp::Ordering::Equal)
-    })?;
-    let least = lead[best]
-        .iter()
-        .flatten()
-        .copied()
-        .fold(f64::INFINITY, f64::min);
-    let own = hyps.iter().position(|h| h.0 == chosen)?;
-    (apart(best, own)).then_some((hyps[best].0, hyps[best].1, least))
+
+    /// The place that wins the most duels (then the largest summed lead), and its least lead.
+    fn verdict(&self) -> Option<(usize, f64)> {
+        let ids: Vec<usize> = (0..self.hyps.len())
+            .filter(|&a| self.drawn[a].is_some())
+            .collect();
+        let n = ids.len();
+        let lead: Vec<Vec<f64>> = crate::par::map(n, |i| {
+            let a = ids[i];
+            ids.iter()
+                .filter_map(|&b| match (&self.drawn[a], &self.drawn[b]) {
+                    (Some(x), Some(y)) if a != b && self.apart(a, b) => {
+                        mosaic::duel(&self.grey, x, y)
+                    }
+                    _ => None,
+                })
+                .collect()
+        });
+        let key = |a: usize| {
+            let wins = lead[a].iter().filter(|v| **v > 0.0).count();
+            (wins, lead[a].iter().sum::<f64>())
+        };
+        let best = (0..n).max_by(|&a, &b| {
+            key(a)
+                .partial_cmp(&key(b))
+                .unwrap_or(std::cmp::Ordering::Equal)
+        })?;
+        let least = lead[best].iter().copied().fold(f64::INFINITY, f64::min);
+        Some((ids[best], least))
+    }
+
+    /// `h` expressed in the aligned candidate whose tile holds its BEV centre farthest from the
+    /// tile's edges (`h` itself when none holds it).
+    fn holder(&self, h: Hyp) -> Hyp {
+        let c = self.centre(&h);
+        let room = |j: usize| {
+            let t = self.cands[j].0.tile;
+            let g = &self.tiles[t].geo;
+            let o = self.m.centre(t);
+            let hw = 0.5 * f64::from(g.width) * g.meters_per_pixel;
+            let hh = 0.5 * f64::from(g.height) * g.meters_per_pixel;
+            (hw - (c[0] - o[0]).abs()).min(hh - (c[1] - o[1]).abs())
+        };
+        let holder = (0..self.cands.len())
+            .filter(|&j| self.cands[j].0.alignment.is_some() && room(j) > 0.0)
+            .max_by(|&a, &b| room(a).total_cmp(&room(b)));
+        let Some(j) = holder.filter(|&j| j != h.0) else {
+            return h;
+        };
+        // Frame j's pixels → the ground → frame k's pixels → tile k → metres → tile j.
+        let (fj, fk) = (&self.cands[j].1, &self.cands[h.0].1);
+        let (gk, ck) = (
+            &self.tiles[self.cands[h.0].0.tile].geo,
+            self.m.centre(self.cands[h.0].0.tile),
+        );
+        let tj = self.cands[j].0.tile;
+        let (gj, cj) = (&self.tiles[tj].geo, self.m.centre(tj));
+        let map = |p: [f64; 2]| {
+            let (e, n) = gk.east_north(h.1.apply(fk.to_px(&fj.from_px(p)).0));
+            let (e, n) = (e + ck[0] - cj[0], n + ck[1] - cj[1]);
+            [
+                e / gj.meters_per_pixel + f64::from(gj.width) / 2.0,
+                f64::from(gj.height) / 2.0 - n / gj.meters_per_pixel,
+            ]
+        };
+        let (o, x) = (map([0.0, 0.0]), map([1.0, 0.0]));
+        let d = [x[0] - o[0], x[1] - o[1]];
+        let s = Similarity2 {
+            theta: d[1].atan2(d[0]).rem_euclid(std::f64::consts::TAU),
+            scale: d[0].hypot(d[1]),
+            t: o,
+        };
+        (j, s)
+    }
 }
 
 #[cfg(test)]

@@ -73,15 +73,31 @@ impl Samples {
 /// the samples both cover (`None` when too few do): the duel of two placements on the same
 /// evidence.
 pub fn duel(bev: &[f32], a: &[f32], b: &[f32]) -> Option<f64> {
-    let both: Vec<usize> = (0..bev.len())
-        .filter(|&k| !(bev[k].is_nan() || a[k].is_nan() || b[k].is_nan()))
-        .collect();
-    if both.len() < 64 {
+    // One pass: n, Σv, Σv², and Σ, Σ², Σ·v for each rendering.
+    let mut s = [0.0f64; 9];
+    for k in 0..bev.len() {
+        let (v, x, y) = (bev[k], a[k], b[k]);
+        if v.is_nan() || x.is_nan() || y.is_nan() {
+            continue;
+        }
+        let (v, x, y) = (f64::from(v), f64::from(x), f64::from(y));
+        for (acc, add) in s
+            .iter_mut()
+            .zip([1.0, v, v * v, x, x * x, x * v, y, y * y, y * v])
+        {
+            *acc += add;
+        }
+    }
+    let n = s[0];
+    if n < 64.0 {
         return None;
     }
-    let na = ncc(both.iter().map(|&k| (bev[k], a[k])))?;
-    let nb = ncc(both.iter().map(|&k| (bev[k], b[k])))?;
-    Some(na - nb)
+    let vv = s[2] - s[1] * s[1] / n;
+    let r = |sum: f64, sq: f64, cross: f64| {
+        let var = sq - sum * sum / n;
+        (vv > 1e-12 && var > 1e-12).then(|| (cross - sum * s[1] / n) / (vv * var).sqrt())
+    };
+    Some(r(s[3], s[4], s[5])? - r(s[6], s[7], s[8])?)
 }
 
 impl<'a> Mosaic<'a> {
@@ -225,23 +241,6 @@ fn bilinear(img: &image::RgbImage, x: f64, y: f64) -> [f32; 3] {
         let bottom = c[k] + ax * (d[k] - c[k]);
         top + ay * (bottom - top)
     })
-}
-
-/// The correlation coefficient of pairs; `None` without variance in either.
-fn ncc(pairs: impl Iterator<Item = (f32, f32)>) -> Option<f64> {
-    let (mut n, mut sa, mut sb, mut saa, mut sbb, mut sab) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
-    for (a, b) in pairs {
-        let (a, b) = (f64::from(a), f64::from(b));
-        n += 1.0;
-        sa += a;
-        sb += b;
-        saa += a * a;
-        sbb += b * b;
-        sab += a * b;
-    }
-    let va = saa - sa * sa / n;
-    let vb = sbb - sb * sb / n;
-    (n >= 2.0 && va > 1e-12 && vb > 1e-12).then(|| (sab - sa * sb / n) / (va * vb).sqrt())
 }
 
 #[cfg(test)]
