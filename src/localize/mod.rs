@@ -21,7 +21,7 @@ use bev::{Bev, BevFrame, rasterise};
 use confirm::Check;
 pub use evidence::{CandidateEvidence, Evidence};
 use image::RgbImage;
-use matcher::{Alignment, Raster};
+use matcher::{Alignment, RIVAL_SHARE, Raster};
 use nalgebra::Vector3;
 pub use validate::Validation;
 
@@ -1099,6 +1099,7 @@ fn overrule(
     };
     let origin = tiles[cands[c.chosen].0.tile].geo.center;
     let from = placement(&cands[c.chosen].0, &cands[c.chosen].1, tiles, origin);
+    // The candidate's correlation terms stay those of its tile's own best placement.
     let a = cands[k].0.alignment.expect("an aligned candidate");
     cands[k].0.alignment = Some(Alignment {
         theta: s.theta,
@@ -1106,6 +1107,8 @@ fn overrule(
         t: s.t,
         ..a
     });
+    cands[k].0.meters_per_unit =
+        s.scale * tiles[cands[k].0.tile].geo.meters_per_pixel / cands[k].1.cell;
     let to = placement(&cands[k].0, &cands[k].1, tiles, origin);
     let d = (from.east_north[0] - to.east_north[0]).hypot(from.east_north[1] - to.east_north[1]);
     warnings.push(format!(
@@ -1131,7 +1134,8 @@ const PERIOD_ROUNDS: usize = 3;
 /// The place the mosaic prefers among every candidate's placement and its alternatives, and the
 /// winner's grid periods away from it, all scored in the chosen candidate's BEV ([`Court`]).
 /// Returns the winner, expressed in the candidate whose tile holds it best, when it is not the
-/// chosen place (`tol_m`), with the least lead it has over any other place.
+/// chosen place (farther than [`RIVAL_SHARE`] of a tile side), with its least lead over any
+/// other place (`tol_m` apart).
 fn arbitrate(
     m: &mosaic::Mosaic,
     cands: &[(Candidate, BevFrame)],
@@ -1179,8 +1183,21 @@ fn arbitrate(
             break;
         }
     }
-    let own_place = court.hyps.iter().position(|h| h.0 == chosen)?;
-    if !court.apart(best, own_place) {
+    // The mosaic cannot overrule a place it could not render (too little of the BEV on the
+    // gallery there), and within the matcher's rival radius of the confirmed place it is that
+    // place.
+    let b = court.centre(&own(chosen)?);
+    let seen = (0..court.hyps.len()).any(|h| {
+        let c = court.centre(&court.hyps[h]);
+        court.drawn[h].is_some() && (c[0] - b[0]).hypot(c[1] - b[1]) <= tol_m
+    });
+    if !seen {
+        return None;
+    }
+    let a = court.centre(&court.hyps[best]);
+    let g = &tiles[cands[chosen].0.tile].geo;
+    let radius = RIVAL_SHARE * f64::from(g.width.max(g.height)) * g.meters_per_pixel;
+    if (a[0] - b[0]).hypot(a[1] - b[1]) <= radius {
         return None;
     }
     let (k, s) = court.holder(court.hyps[best]);

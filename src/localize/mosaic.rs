@@ -17,7 +17,8 @@ pub const SAMPLES: u32 = 200;
 /// The appearance suite's tuning split gives the same answers at 6 m; the unit test's perfect
 /// imagery tells blocks apart by 0.09 at 6 m, 0.12 at 25 m (README, "The gallery's mosaic").
 const SIGMA_M: f64 = 25.0;
-/// Least share of the BEV's observed samples the gallery must cover for a score.
+/// Least share of the BEV's observed samples the gallery must cover for a rendering, and two
+/// renderings both for a duel: a place compared on a sliver of the BEV is not compared.
 const MIN_COVER: f64 = 0.3;
 
 /// A BEV-to-ground map: BEV pixel (full resolution) to metres east/north of the mosaic's
@@ -70,13 +71,15 @@ impl Samples {
 }
 
 /// How much better the BEV's grey values `bev` correlate with rendering `a` than with `b` over
-/// the samples both cover (`None` when too few do): the duel of two placements on the same
+/// the samples both cover (`None` when they cover less than `MIN_COVER` of the BEV): the duel of two placements on the same
 /// evidence.
 pub fn duel(bev: &[f32], a: &[f32], b: &[f32]) -> Option<f64> {
     // One pass: n, Σv, Σv², and Σ, Σ², Σ·v for each rendering.
     let mut s = [0.0f64; 9];
+    let mut seen = 0usize;
     for k in 0..bev.len() {
         let (v, x, y) = (bev[k], a[k], b[k]);
+        seen += usize::from(!v.is_nan());
         if v.is_nan() || x.is_nan() || y.is_nan() {
             continue;
         }
@@ -89,7 +92,7 @@ pub fn duel(bev: &[f32], a: &[f32], b: &[f32]) -> Option<f64> {
         }
     }
     let n = s[0];
-    if n < 64.0 {
+    if n < 64.0 || n < MIN_COVER * seen as f64 {
         return None;
     }
     let vv = s[2] - s[1] * s[1] / n;
