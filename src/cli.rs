@@ -115,6 +115,10 @@ enum Command {
         /// or both; the learned matcher needs XFeat's weights (`bash scripts/models.sh`).
         #[arg(long, value_enum, default_value_t = Matcher::Correlation)]
         matcher: Matcher,
+        /// Place each candidate by its own tile alone: no duel of the places in the gallery's
+        /// mosaic (README, "The gallery's mosaic").
+        #[arg(long)]
+        no_mosaic: bool,
         /// Ignore the scene's field of view and estimate the focal length.
         #[arg(long)]
         no_fov: bool,
@@ -182,6 +186,9 @@ enum Command {
         /// when XFeat's weights load.
         #[arg(long, value_enum, default_value_t = Matcher::Correlation)]
         matcher: Matcher,
+        /// The method without the gallery's mosaic (as `localize --no-mosaic`).
+        #[arg(long)]
+        no_mosaic: bool,
         /// Localize each generated scene against its gallery without the tiles its clip can see
         /// (every answer is then wrong, and only the confidence can say so).
         #[arg(long)]
@@ -598,6 +605,7 @@ fn run(cli: Cli) -> Result<()> {
             refine,
             validation,
             matcher,
+            no_mosaic,
             no_fov,
             weights,
             vggt_config,
@@ -617,6 +625,7 @@ fn run(cli: Cli) -> Result<()> {
                 top_k,
                 refine,
                 validation,
+                mosaic: !no_mosaic,
                 ..with_matcher(matcher)?
             };
             opts.validate()
@@ -764,6 +773,7 @@ fn run(cli: Cli) -> Result<()> {
             limit,
             split,
             matcher,
+            no_mosaic,
             site_removed,
         } => {
             if matches!(engine, Engine::Vggt) {
@@ -778,6 +788,7 @@ fn run(cli: Cli) -> Result<()> {
                 Suite::Standard | Suite::Appearance => {
                     let mut base = LocalizeOptions {
                         refine,
+                        mosaic: !no_mosaic,
                         ..with_matcher(matcher)?
                     };
                     if ablation && base.learned.is_none() {
