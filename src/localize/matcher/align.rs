@@ -86,13 +86,7 @@ pub fn align_with_alternatives(
     let mut fft = FftPlanner::<f32>::new();
     let pair = Pair::new(bev, tile, &mut fft)?;
     let (peak, sim) = pair.align(hint, &mut fft)?;
-    let a = alignment(bev, tile, &pair, peak, &sim, &mut fft)?;
-    let others = if n > 0 {
-        pair.alternatives(&sim, n, &mut fft)
-    } else {
-        Vec::new()
-    };
-    Some((a, others))
+    alignment(bev, tile, &pair, (peak, &sim), n, &mut fft)
 }
 
 /// Scores a placement found elsewhere (the learned matcher's): the same Gauss–Newton refinement
@@ -110,7 +104,7 @@ pub fn verify(bev: &Raster, tile: &RgbImage, at: Similarity2) -> Option<Alignmen
     let sim = refine(&pair.fine, sim, 8)?;
     let peak = ncc(&pair.fine, &sim)?;
     let theta = sim.theta.rem_euclid(2.0 * PI);
-    alignment(bev, tile, &pair, peak, &Sim { theta, ..sim }, &mut fft)
+    alignment(bev, tile, &pair, (peak, &Sim { theta, ..sim }), 0, &mut fft).map(|a| a.0)
 }
 
 /// Other translations of the tile at `at`'s heading and scale that the BEV fits nearly as well:
@@ -124,26 +118,38 @@ pub fn alternatives(bev: &Raster, tile: &RgbImage, at: Similarity2, n: usize) ->
         scale: at.scale,
         t: at.t,
     };
-    Pair::new(bev, tile, &mut fft).map_or(Vec::new(), |p| p.alternatives(&start, n, &mut fft))
+    let Some(pair) = Pair::new(bev, tile, &mut fft) else {
+        return Vec::new();
+    };
+    pair.surface(&start, &mut fft)
+        .map_or(Vec::new(), |s| pair.alternatives(&s, &start, n))
 }
 
+/// The alignment at `sim` (fine-level NCC `peak`) with its margin and up to `n` alternatives,
+/// both from one coarse surface at its heading and scale.
 fn alignment(
     bev: &Raster,
     tile: &RgbImage,
     pair: &Pair,
-    peak: f64,
-    sim: &Sim,
+    (peak, sim): (f64, &Sim),
+    n: usize,
     fft: &mut FftPlanner<f32>,
-) -> Option<Alignment> {
-    Some(Alignment {
+) -> Option<(Alignment, Vec<Similarity2>)> {
+    let surface = pair.surface(sim, fft);
+    let a = Alignment {
         theta: sim.theta,
         scale: sim.scale,
         t: sim.t,
         peak: peak as f32,
-        margin: pair.margin(sim, fft) as f32,
+        margin: surface.as_ref().map_or(0.0, |s| pair.margin(s, sim)) as f32,
         valid_overlap_px: overlap(bev, bev.checked_mask()?, tile, sim),
         inliers: 0,
-    })
+    };
+    let others = match &surface {
+        Some(s) if n > 0 => pair.alternatives(s, sim, n),
+        _ => Vec::new(),
+    };
+    Some((a, others))
 }
 
 /// One (BEV, tile) pair's pyramid: fine (tile side ≈ FINE_SIDE), mid and coarse levels, and
@@ -240,12 +246,14 @@ impl Pair {
 }
 
 impl Pair {
-    /// [`alternatives`] of `at`.
-    fn alternatives(&self, at: &Sim, n: usize, fft: &mut FftPlanner<f32>) -> Vec<Similarity2> {
+    /// The coarse level's surface at `sim`'s heading and scale.
+    fn surface(&self, sim: &Sim, fft: &mut FftPlanner<f32>) -> Option<Surface> {
+        Surface::new(&self.coarse, &self.spectra, sim.theta, sim.scale, fft)
+    }
+
+    /// [`alternatives`] of `at` on its surface `s`.
+    fn alternatives(&self, s: &Surface, at: &Sim, n: usize) -> Vec<Similarity2> {
         let level = &self.coarse;
-        let Some(s) = Surface::new(level, &self.spectra, at.theta, at.scale, fft) else {
-            return Vec::new();
-        };
         let far = (RIVAL_SHARE * level.tile.w().max(level.tile.h()) as f64).max(3.0);
         s.maxima(s.tau(at, level.factor), far, n)
             .into_iter()
@@ -258,12 +266,9 @@ impl Pair {
             .collect()
     }
 
-    /// [`Alignment::margin`] of `sim`, on the coarse level's surface at its heading and scale.
-    fn margin(&self, sim: &Sim, fft: &mut FftPlanner<f32>) -> f64 {
+    /// [`Alignment::margin`] of `sim`, on its coarse surface `s`.
+    fn margin(&self, s: &Surface, sim: &Sim) -> f64 {
         let level = &self.coarse;
-        let Some(s) = Surface::new(level, &self.spectra, sim.theta, sim.scale, fft) else {
-            return 0.0;
-        };
         let far = (RIVAL_SHARE * level.tile.w().max(level.tile.h()) as f64).max(3.0);
         let (at, rival) = s.rival(s.tau(sim, level.factor), 1.5, far);
         match (at.is_nan(), rival.is_nan()) {
