@@ -54,8 +54,9 @@ pub struct LocalizeOptions {
     pub matcher: Matcher,
     /// The learned matcher's network, for [`Matcher::Learned`] and [`Matcher::Both`].
     pub learned: Option<std::sync::Arc<matcher::learned::Learned>>,
-    /// Each candidate tile's placement chosen among its correlation peaks by the fit of the
-    /// whole BEV to the gallery's mosaic ([`mosaic`]), not by the tile alone.
+    /// Every candidate's placement and its other correlation peaks judged by the fit of the
+    /// whole BEV to the gallery's mosaic ([`mosaic`]) after the confirmation, which the
+    /// winner overrules when it is elsewhere.
     pub mosaic: bool,
 }
 
@@ -1188,13 +1189,13 @@ fn arbitrate(
     // place.
     let b = court.centre(&own(chosen)?);
     let seen = (0..court.hyps.len()).any(|h| {
-        let c = court.centre(&court.hyps[h]);
+        let c = court.centres[h];
         court.drawn[h].is_some() && (c[0] - b[0]).hypot(c[1] - b[1]) <= tol_m
     });
     if !seen {
         return None;
     }
-    let a = court.centre(&court.hyps[best]);
+    let a = court.centres[best];
     let g = &tiles[cands[chosen].0.tile].geo;
     let radius = RIVAL_SHARE * f64::from(g.width.max(g.height)) * g.meters_per_pixel;
     if (a[0] - b[0]).hypot(a[1] - b[1]) <= radius {
@@ -1219,6 +1220,8 @@ struct Court<'a> {
     grey: Vec<f32>,
     tol_m: f64,
     hyps: Vec<Hyp>,
+    /// Each held place's BEV centre ([`Court::centre`]).
+    centres: Vec<[f64; 2]>,
     drawn: Vec<Option<Vec<f32>>>,
 }
 
@@ -1250,6 +1253,7 @@ impl<'a> Court<'a> {
             grey: Vec::new(),
             tol_m,
             hyps: Vec::new(),
+            centres: Vec::new(),
             drawn: Vec::new(),
         };
         if let Some(a) = cands[chosen].0.alignment {
@@ -1289,27 +1293,30 @@ impl<'a> Court<'a> {
     }
 
     fn apart(&self, a: usize, b: usize) -> bool {
-        let (ca, cb) = (self.centre(&self.hyps[a]), self.centre(&self.hyps[b]));
+        let (ca, cb) = (self.centres[a], self.centres[b]);
         (ca[0] - cb[0]).hypot(ca[1] - cb[1]) > self.tol_m
     }
 
     /// Renders the places of `new` that are apart from every place held; returns how many.
     fn add(&mut self, new: &[Hyp]) -> usize {
-        let mut fresh: Vec<Hyp> = Vec::new();
+        let mut fresh: Vec<(Hyp, [f64; 2])> = Vec::new();
         for h in new {
             let c = self.centre(h);
-            let near = |o: &Hyp| {
-                let d = self.centre(o);
-                (c[0] - d[0]).hypot(c[1] - d[1]) <= self.tol_m
-            };
-            if !self.hyps.iter().chain(&fresh).any(near) {
-                fresh.push(*h);
+            let near = |d: &[f64; 2]| (c[0] - d[0]).hypot(c[1] - d[1]) <= self.tol_m;
+            if !self
+                .centres
+                .iter()
+                .chain(fresh.iter().map(|f| &f.1))
+                .any(near)
+            {
+                fresh.push((*h, c));
             }
         }
         let drawn = crate::par::map(fresh.len(), |i| {
-            self.m.render(&self.samples, &self.placement(&fresh[i]))
+            self.m.render(&self.samples, &self.placement(&fresh[i].0))
         });
-        self.hyps.extend(&fresh);
+        self.hyps.extend(fresh.iter().map(|f| f.0));
+        self.centres.extend(fresh.iter().map(|f| f.1));
         self.drawn.extend(drawn);
         fresh.len()
     }
