@@ -125,7 +125,7 @@ impl<'a> Mosaic<'a> {
             [p[0] * x + p[1] * y + p[2], p[3] * x + p[4] * y + p[5]]
         };
         // Metres between samples, and the tiles that can hold any of them.
-        let spacing = (p[0] * p[4] - p[1] * p[3]).abs().sqrt() * s.step;
+        let spacing = s.spacing(p);
         let corners = [at(0, 0), at(w, 0), at(0, h), at(w, h)];
         let near: Vec<usize> = (0..self.tiles.len())
             .filter(|&i| corners_touch(&corners, self.centres[i], self.half(i)))
