@@ -157,6 +157,8 @@ pub struct SceneRow {
     pub rival: Option<f64>,
     /// The share of independent placements that agree with the chosen one.
     pub agreement: Option<f64>,
+    /// The gallery's mosaic's least lead for the chosen place, when it upheld it.
+    pub mosaic_lead: Option<f64>,
     /// The mean offset (east, north; m) of the localized frames from their true positions.
     pub offset_m: Option<[f64; 2]>,
     pub seconds: f64,
@@ -253,6 +255,7 @@ pub fn run(
                     margin: None,
                     rival: None,
                     agreement: None,
+                    mosaic_lead: None,
                     offset_m: None,
                     seconds: rec_s,
                     error: Some(e.clone()),
@@ -285,6 +288,7 @@ pub fn run(
                         margin: loc.as_ref().ok().map(|l| l.margin),
                         rival: loc.as_ref().ok().and_then(|l| l.rival),
                         agreement: loc.as_ref().ok().and_then(|l| l.agreement),
+                        mosaic_lead: loc.as_ref().ok().and_then(|l| l.mosaic_lead),
                         offset_m: mean_offset(&s.scene, &r),
                         seconds: rec_s + t.elapsed().as_secs_f64(),
                         error: loc.err(),

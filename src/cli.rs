@@ -88,6 +88,10 @@ enum Command {
         /// Skip the XYZ pyramid.
         #[arg(long)]
         no_xyz: bool,
+        /// Also write the world as one UTM orthophoto (ortho.tif, a GeoTIFF) and
+        /// scene-geotiff.json, whose gallery is cut from it.
+        #[arg(long)]
+        geotiff: bool,
         #[command(flatten)]
         look: LookArgs,
     },
@@ -503,6 +507,7 @@ fn run(cli: Cli) -> Result<()> {
             let kind = match &s.scene.gallery {
                 scene::Gallery::Tiles { .. } => "tiles",
                 scene::Gallery::Xyz(_) => "xyz",
+                scene::Gallery::Geotiff(_) => "geotiff",
             };
             println!(
                 "{}: scene {:?}: {} frames, {} gallery candidates ({kind}), ground truth: {}",
@@ -551,6 +556,7 @@ fn run(cli: Cli) -> Result<()> {
             blur,
             exposure,
             no_xyz,
+            geotiff,
             look,
         } => {
             let cfg = look.apply(SynthConfig {
@@ -571,6 +577,7 @@ fn run(cli: Cli) -> Result<()> {
                 blur_px: blur,
                 exposure_stops: exposure,
                 xyz: !no_xyz,
+                geotiff,
                 ..SynthConfig::default()
             });
             let t = web_time::Instant::now();
@@ -587,7 +594,7 @@ fn run(cli: Cli) -> Result<()> {
                 s.scene.frames.len(),
                 match &s.scene.gallery {
                     scene::Gallery::Tiles { tiles } => tiles.len(),
-                    scene::Gallery::Xyz(_) => 0,
+                    scene::Gallery::Xyz(_) | scene::Gallery::Geotiff(_) => 0,
                 },
                 s.scene
                     .ground_truth
@@ -655,8 +662,8 @@ fn run(cli: Cli) -> Result<()> {
             if let Ok(l) = &run.localization {
                 write_outputs(&out, &run, l)?;
             }
-            for (k, v) in &run.result.timings_ms {
-                println!("  {k:<20} {v:>9.1} ms");
+            for line in crate::timings::lines(&run.result.stages) {
+                println!("{line}");
             }
             for w in &run.warnings {
                 println!("warning: {w}");

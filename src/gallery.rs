@@ -3,7 +3,7 @@
 
 use crate::localize::GalleryTile;
 use crate::localize::absolute::TileGeo;
-use crate::scene::{Gallery, LoadedScene, xyz};
+use crate::scene::{Gallery, LoadedScene, geotiff, xyz};
 #[cfg(not(target_arch = "wasm32"))]
 use std::path::{Path, PathBuf};
 
@@ -33,6 +33,33 @@ pub fn load(s: &LoadedScene) -> Result<(Vec<GalleryTile>, Vec<String>), String> 
                     tiles.push(GalleryTile {
                         id: fp.id.clone(),
                         image: img,
+                        geo: geo(fp),
+                    });
+                }
+            }
+        }
+        Gallery::Geotiff(src) => {
+            let o = s
+                .ortho
+                .as_ref()
+                .ok_or("gallery.url: the orthophoto was not read")?;
+            let (o, fps) = (o.as_ref(), &s.footprints);
+            let cut: Vec<Option<image::RgbImage>> =
+                crate::par::map(fps.len(), |k| geotiff::cut(o, &fps[k]));
+            let empty = cut.iter().filter(|c| c.is_none()).count();
+            if empty > 0 {
+                warnings.push(format!(
+                    "gallery: {empty} of {} candidates of {} have less than {:.0} % data and are left out",
+                    cut.len(),
+                    src.url,
+                    100.0 * geotiff::MIN_VALID
+                ));
+            }
+            for (fp, image) in s.footprints.iter().zip(cut) {
+                if let Some(image) = image {
+                    tiles.push(GalleryTile {
+                        id: fp.id.clone(),
+                        image,
                         geo: geo(fp),
                     });
                 }

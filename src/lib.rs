@@ -28,6 +28,7 @@ pub mod scene;
 pub mod serve;
 pub mod sheet;
 pub mod synth;
+pub mod timings;
 pub mod vggt;
 pub mod xfeat;
 

@@ -6,7 +6,8 @@ use crate::reconstruct::{AnyEngine, Reconstruction};
 use crate::result::{FramePose, LocResult, RESULT_FORMAT, Ranked};
 use crate::scene::Scene;
 
-/// The `uavloc-result/1` of a run; frames without a position say why.
+/// The `uavloc-result/1` of a run; frames without a position say why. `timings_ms` are the
+/// run's laps and [`crate::timings::TOTALS`], by name (a lap of several rounds summed).
 pub fn result(
     scene: &Scene,
     rec: &Reconstruction,
@@ -49,8 +50,11 @@ pub fn result(
         frames,
         timings_ms: timings_ms
             .iter()
-            .map(|(k, v)| (k.to_string(), *v))
-            .collect(),
+            .fold(std::collections::BTreeMap::new(), |mut m, (k, v)| {
+                *m.entry(k.to_string()).or_insert(0.0) += v;
+                m
+            }),
+        stages: crate::timings::stages(timings_ms),
     }
 }
 

@@ -20,6 +20,9 @@ pub struct LocResult {
     pub frames: Vec<FramePose>,
     #[serde(default)]
     pub timings_ms: BTreeMap<String, f64>,
+    /// The same time by the pipeline's stages, in its order ([`crate::timings::stages`]).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub stages: Vec<crate::timings::StageTime>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -224,3 +224,45 @@ fn a_grid_orbit_is_placed_on_its_own_block_by_the_mosaic() {
     let gpe = m["gpe_m"]["median"].as_f64().unwrap_or(f64::INFINITY);
     assert!(gpe > 10.0, "placed without the mosaic too ({gpe:.1} m)");
 }
+
+/// A user's orthophoto: the same flyover with its gallery cut from one UTM GeoTIFF of the world
+/// (its grid turned about 1.3° from true north at this longitude, as a real one is) is placed
+/// as well as the targets ask, and the heading carries no turn from the grid: the candidates are
+/// cut north-up in local metres, whatever the file's CRS.
+#[test]
+fn a_flyover_is_placed_on_a_utm_geotiff_orthophoto() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = SynthConfig {
+        seed: 2,
+        trajectory: Trajectory::Flyover,
+        xyz: false,
+        geotiff: true,
+        ..SynthConfig::default()
+    };
+    synth::generate(&cfg, dir.path()).unwrap();
+    let s = scene::load(&dir.path().join("scene-geotiff.json")).unwrap();
+    assert!(matches!(s.scene.gallery, scene::Gallery::Geotiff(_)));
+    let cache = tempfile::tempdir().unwrap();
+    let r = run(&s, cache.path());
+    let m = score(&s, &r.result);
+    println!("warnings {:?}\n{}", r.warnings, metrics::table(&m));
+    let gpe = m["gpe_m"]["median"].as_f64().unwrap();
+    let he = m["he_deg"]["median"].as_f64().unwrap();
+    assert!(gpe <= 3.0, "position error median {gpe} m");
+    assert!(he <= 1.0, "heading error median {he}°");
+    // Where the time went: every step the run timed belongs to a stage, in the pipeline's order.
+    let stages: Vec<&str> = r.result.stages.iter().map(|s| s.stage.as_str()).collect();
+    assert_eq!(
+        stages,
+        [
+            "reconstruct",
+            "ground",
+            "BEV",
+            "retrieval",
+            "alignment",
+            "validation",
+            "confirmation",
+            "pose"
+        ]
+    );
+}

@@ -147,3 +147,51 @@ async fn bad_input_is_named() {
         .unwrap();
     assert!(e.starts_with("x.zip:"), "{e}");
 }
+
+/// An orthophoto as the page gets it (a `.tif` dropped beside a clip): the flyover of the
+/// native test (`tests/localize.rs`) on its world as one UTM GeoTIFF is placed in the browser
+/// too, and the same file cut short is named, not a panic.
+#[wasm_bindgen_test]
+async fn a_geotiff_orthophoto_is_a_gallery_in_the_browser() {
+    let cfg = uavloc::synth::SynthConfig {
+        seed: 2,
+        trajectory: uavloc::synth::Trajectory::Flyover,
+        xyz: false,
+        geotiff: true,
+        ..Default::default()
+    };
+    let (_, f) = uavloc::synth::generate_files(&cfg).expect("geotiff scene");
+    let text = String::from_utf8(f["scene-geotiff.json"].clone()).unwrap();
+    let files = Map::new();
+    for (k, v) in &f {
+        files.set(&k.as_str().into(), &Uint8Array::from(&v[..]));
+    }
+    let t = web_time::Instant::now();
+    let page = uavloc::web::run::run_scene(
+        &text,
+        files.clone(),
+        Map::new(),
+        JsValue::UNDEFINED,
+        Function::new_no_args(""),
+    )
+    .await
+    .unwrap_or_else(|e| panic!("runScene: {e:?}"));
+    let m: serde_json::Value =
+        serde_wasm_bindgen::from_value(Reflect::get(&page, &"metrics".into()).unwrap()).unwrap();
+    log(&format!(
+        "geotiff gallery: runScene in {:.1} s, metrics {m}",
+        t.elapsed().as_secs_f64()
+    ));
+    assert!(m["gpe_m"]["median"].as_f64().unwrap() <= 3.0, "{m}");
+    assert!(m["he_deg"]["median"].as_f64().unwrap() <= 1.0, "{m}");
+    let tif = &f["ortho.tif"];
+    files.set(
+        &"ortho.tif".into(),
+        &Uint8Array::from(&tif[..tif.len() / 2]),
+    );
+    let e = run_err(&text, &files, &Map::new()).await;
+    assert!(
+        e.contains("gallery.url") && e.contains("ortho.tif: truncated"),
+        "{e}"
+    );
+}

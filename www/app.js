@@ -4,6 +4,7 @@
 import init, { version, parseScene, initMap, mapBounds, showResults, unzipScene, drawArea, showArea } from "../pkg/uavloc.js";
 import { sampleVideo, imageScene, LIMITS } from "./clip.js";
 import { vggt, setupVggt, onWeights, stopped } from "./vggt.js";
+import { showTimings } from "./timings.js";
 
 const $ = (id) => document.getElementById(id);
 const DEMO_BASE = "scene/";
@@ -15,6 +16,8 @@ let worker = null;
 let lastPage = null;
 let thumbs = [];
 let videoFile = null;
+// The GeoTIFF orthophoto chosen in the satellite form: {name, bytes}; null: the XYZ source.
+let ortho = null;
 
 function message(text, kind = "error") {
   const li = document.createElement("li");
@@ -68,7 +71,7 @@ function setClip(sceneJson, files, base, label) {
   current = { sceneJson, files, base, label, scene };
   showStrip(scene, files);
   const g = scene.gallery;
-  const gallery = g.kind === "tiles" ? `${g.tiles.length} tiles` : `XYZ z${g.zoom} ${g.url}`;
+  const gallery = g.kind === "tiles" ? `${g.tiles.length} tiles` : g.kind === "geotiff" ? `GeoTIFF ${g.url}` : `XYZ z${g.zoom} ${g.url}`;
   $("clip-info").textContent = `${label}: ${scene.frames.length} frames, gallery ${gallery}` +
     (scene.ground_truth ? ", with ground truth" : "");
   if (g.kind === "xyz") {
@@ -124,19 +127,50 @@ function checkedUrl() {
   return url;
 }
 
+// The gallery of the satellite form: the chosen GeoTIFF (its search area optional) or the XYZ
+// source (its search area required).
 function satelliteForm() {
   const num = (id) => Number($(id).value);
   const bbox = { west: num("bb-w"), south: num("bb-s"), east: num("bb-e"), north: num("bb-n") };
-  if (["bb-w", "bb-s", "bb-e", "bb-n"].some((id) => $(id).value === "")) {
-    throw new Error("set the search area: type W, S, E, N, draw it on the map or use the map view");
+  const noArea = ["bb-w", "bb-s", "bb-e", "bb-n"].some((id) => $(id).value === "");
+  if (ortho) {
+    const g = { kind: "geotiff", url: ortho.name, crop_px: num("xyz-crop"), stride_px: num("xyz-stride") };
+    return noArea ? g : { ...g, bbox };
   }
+  if (noArea) throw new Error("set the search area: type W, S, E, N, draw it on the map or use the map view");
   const url = checkedUrl();
   return { kind: "xyz", url, zoom: num("xyz-zoom"), bbox, crop_px: num("xyz-crop"), stride_px: num("xyz-stride") };
+}
+
+// A clip's files with the form's orthophoto among them.
+function withOrtho(made) {
+  if (ortho) made.files.set(ortho.name, ortho.bytes);
+  return made;
+}
+
+async function setOrtho(file) {
+  if (file.size > LIMITS.sceneBytes) throw new Error(`${file.name} is over ${LIMITS.sceneBytes >> 20} MB`);
+  ortho = { name: file.name, bytes: new Uint8Array(await file.arrayBuffer()) };
+  $("ortho-info").textContent = `${file.name} (${(file.size / 2 ** 20).toFixed(1)} MB): the gallery of your clips`;
+  $("ortho-clear").hidden = false;
+}
+
+function clearOrtho() {
+  ortho = null;
+  $("ortho-file").value = "";
+  $("ortho-info").textContent = "(or drop a .tif; EPSG:4326, 3857 or UTM, north-up, 8-bit)";
+  $("ortho-clear").hidden = true;
 }
 
 async function loadDropped(list) {
   clearMessages();
   list = [...list];
+  const tif = list.find((f) => /\.tiff?$/i.test(f.name));
+  if (tif && !list.some((f) => f.name === "scene.json" || f.name.toLowerCase().endsWith(".zip"))) {
+    await setOrtho(tif);
+    list = list.filter((f) => f !== tif);
+    if (list.length === 0) return message(`${tif.name}: the gallery of the next clip you load`, "info");
+  }
   if (list.length === 0) return;
   const zip = list.find((f) => f.name.toLowerCase().endsWith(".zip"));
   const video = list.find((f) => f.type.startsWith("video/"));
@@ -159,7 +193,7 @@ async function loadDropped(list) {
   }
   const images = list.filter((f) => f.type.startsWith("image/"));
   if (images.length === 0) throw new Error("no video, image, scene.json or .zip among the dropped files");
-  const { sceneJson, files } = await imageScene(images, satelliteForm(), hfov());
+  const { sceneJson, files } = withOrtho(await imageScene(images, satelliteForm(), hfov()));
   return setClip(sceneJson, files, location.href, `${images.length} images`);
 }
 
@@ -173,8 +207,8 @@ async function sampleCurrentVideo() {
   const count = Number($("video-count").value);
   const every = Number($("video-every").value);
   setStage(`sampling ${videoFile.name}…`, 0);
-  const { sceneJson, files } = await sampleVideo(videoFile, { count, every }, satelliteForm(), hfov(),
-    (share) => setStage(`sampling ${videoFile.name}…`, share));
+  const { sceneJson, files } = withOrtho(await sampleVideo(videoFile, { count, every }, satelliteForm(), hfov(),
+    (share) => setStage(`sampling ${videoFile.name}…`, share)));
   setStage("", 0);
   return setClip(sceneJson, files, location.href, videoFile.name);
 }
@@ -303,7 +337,7 @@ function showPage(p) {
     ["MSR@10 m", fixed(m.msr?.["10"], 2)],
     ["confidence", conf],
   ] : [["ground truth", "none in this scene"], ["confidence", conf]]);
-  table($("timings"), Object.entries(p.result.timings_ms).map(([k, v]) => [k, `${v.toFixed(0)} ms`]));
+  showTimings($("timing-bar"), $("timings"), p.result.stages);
   const frames = p.result.frames.map((f, i) => ({
     lat: f.lat, lon: f.lon, heading_deg: f.heading_deg, image: f.image,
     t: current.scene.frames[i]?.t ?? null, thumb: thumbs[i] ?? null,
@@ -386,6 +420,10 @@ async function main() {
   $("xyz-url").addEventListener("change", guard(() => {
     initMap("map", checkedUrl(), Number($("xyz-zoom").value), null, NaN, NaN, 0);
   }));
+  $("ortho-file").addEventListener("change", guard(async (e) => {
+    if (e.target.files[0]) await setOrtho(e.target.files[0]);
+  }));
+  $("ortho-clear").addEventListener("click", clearOrtho);
   setupVggt({
     post: (m) => {
       if (!worker) newWorker();

@@ -77,7 +77,7 @@ pub fn run_suite(
     println!("preparing {} scenes in {}", cfgs.len(), cache.display());
     let prepared = super::prepare(cache, cfgs, &mut print_prepared)?;
     println!(
-        "scene                         variant               R@1   GPE med   HE med  MSR@10  peak margin agree rival  conf   time"
+        "scene                         variant               R@1   GPE med   HE med  MSR@10  peak margin agree rival  lead  conf   time"
     );
     let cache = crate::gallery::default_cache();
     let rows = super::run(&prepared, &variants, &cache, site_removed, &mut print_row);
@@ -110,7 +110,7 @@ pub fn print_row(r: &SceneRow, v: &Variant) {
     let m = scene_metrics(r);
     let f = |k: &str, sub: &str| opt(m.as_ref().and_then(|m| m[k][sub].as_f64()));
     println!(
-        "  {:<28}{:<20}{:>5} {:>9} {:>8} {:>7} {:>5} {:>6} {:>5} {:>5} {:>5} {:>6.1} s{}",
+        "  {:<28}{:<20}{:>5} {:>9} {:>8} {:>7} {:>5} {:>6} {:>5} {:>5} {:>6} {:>5} {:>6.1} s{}",
         r.scene,
         v.name,
         m.as_ref().map_or("—".into(), |m| m["r@1"].to_string()),
@@ -121,6 +121,7 @@ pub fn print_row(r: &SceneRow, v: &Variant) {
         opt(r.margin),
         opt(r.agreement),
         opt(r.rival),
+        opt(r.mosaic_lead),
         opt(r.confidence),
         r.seconds,
         r.error
@@ -164,7 +165,7 @@ pub fn per_scene_json(run: &SuiteRun) -> Vec<Value> {
         .iter()
         .map(|r| json!({
             "scene": r.scene, "variant": run.variants[r.variant].name, "score": scene_metrics(r),
-            "peak": r.peak, "margin": r.margin, "rival": r.rival, "agreement": r.agreement, "confidence": r.confidence,
+            "peak": r.peak, "margin": r.margin, "rival": r.rival, "agreement": r.agreement, "mosaic_lead": r.mosaic_lead, "confidence": r.confidence,
             "offset_m": r.offset_m, "seconds": r.seconds, "error": r.error,
         }))
         .collect()

@@ -155,6 +155,9 @@ pub struct Localization {
     pub margin: f64,
     /// The runner-up place's confidence before the lead was taken (`None`: no other contender).
     pub rival: Option<f64>,
+    /// The gallery's mosaic's least lead for the chosen place over the places beyond the rival
+    /// radius, when the mosaic upheld it ([`confirm::upheld`]).
+    pub mosaic_lead: Option<f64>,
     /// The BEV the chosen candidate was aligned with (north-up after a refinement round).
     pub bev: Bev,
     /// The chosen candidate's map from `bev`'s pixels to its tile's pixels.
@@ -419,6 +422,14 @@ pub fn localize(
             )
         });
         let mut cands = agreeing_hypotheses(aligned, tiles, o.top_k);
+        lap(
+            if round == 0 {
+                "alignment"
+            } else {
+                "refinement"
+            },
+            &mut t0,
+        );
         let top: Vec<usize> = cands.iter().map(|c| c.0.tile).collect();
         let valid: Vec<f64> = cands
             .iter()
@@ -480,14 +491,7 @@ pub fn localize(
         let chosen = (0..cands.len())
             .filter(|&k| cands[k].0.alignment.is_some())
             .max_by(|&a, &b| cands[a].0.score.total_cmp(&cands[b].0.score));
-        lap(
-            if round == 0 {
-                "alignment"
-            } else {
-                "refinement"
-            },
-            &mut t0,
-        );
+        lap("validation", &mut t0);
         // The round's answer (which a refinement starts from) is its best-confirmed place.
         let confirmed = chosen.map(|ci| {
             let taken: Vec<usize> = cands.iter().map(|c| c.0.tile).collect();
@@ -556,6 +560,7 @@ pub fn localize(
             rival,
             confidence,
             overruled,
+            mosaic_lead,
         } = confirmed;
         if !last {
             // Refine: the chosen alignment fixes heading and scale; redraw the BEV north-up at
@@ -628,6 +633,7 @@ pub fn localize(
             peak,
             margin,
             rival: rival.map(|r| r.1),
+            mosaic_lead,
             look_point,
             bev,
             bev_to_tile,
@@ -1095,8 +1101,10 @@ fn overrule(
     warnings: &mut Vec<String>,
 ) -> confirm::Confirmed {
     let tol = agreement_tol_m(&tiles[cands[c.chosen].0.tile].geo);
-    let Some((k, s, lead)) = arbitrate(m, cands, c.chosen, points, tiles, tol) else {
-        return c;
+    let (k, s, lead) = match arbitrate(m, cands, c.chosen, points, tiles, tol) {
+        None => return c,
+        Some(Verdict::Upheld { lead }) => return confirm::upheld(c, lead),
+        Some(Verdict::Elsewhere { k, s, lead }) => (k, s, lead),
     };
     let origin = tiles[cands[c.chosen].0.tile].geo.center;
     let from = placement(&cands[c.chosen].0, &cands[c.chosen].1, tiles, origin);
@@ -1125,6 +1133,7 @@ fn overrule(
         rival: None,
         confidence: 0.0,
         overruled: true,
+        mosaic_lead: None,
     }
 }
 
@@ -1136,7 +1145,8 @@ const PERIOD_ROUNDS: usize = 3;
 /// winner's grid periods away from it, all scored in the chosen candidate's BEV ([`Court`]).
 /// Returns the winner, expressed in the candidate whose tile holds it best, when it is not the
 /// chosen place (farther than [`RIVAL_SHARE`] of a tile side), with its least lead over any
-/// other place (`tol_m` apart).
+/// other place (`tol_m` apart); or, when it is the chosen place, its least lead over the places
+/// beyond that radius. `None`: the chosen place was not rendered, or no place beyond it was.
 fn arbitrate(
     m: &mosaic::Mosaic,
     cands: &[(Candidate, BevFrame)],
@@ -1144,7 +1154,7 @@ fn arbitrate(
     points: &[Point],
     tiles: &[GalleryTile],
     tol_m: f64,
-) -> Option<(usize, Similarity2, f64)> {
+) -> Option<Verdict> {
     let mut court = Court::new(m, cands, tiles, chosen, points, tol_m);
     let own = |k: usize| cands[k].0.alignment.map(|a| (k, sim(&a)));
     let first: Vec<Hyp> = (0..cands.len())
@@ -1154,7 +1164,7 @@ fn arbitrate(
         })
         .collect();
     court.add(&first);
-    let (mut best, mut least) = court.verdict()?;
+    let (mut best, mut leads) = court.verdict()?;
     for _ in 0..PERIOD_ROUNDS {
         let (k, s) = court.hyps[best];
         let Some(base) = own(k) else { break };
@@ -1179,7 +1189,7 @@ fn arbitrate(
         }
         let (b, l) = court.verdict()?;
         let stays = b == best;
-        (best, least) = (b, l);
+        (best, leads) = (b, l);
         if stays {
             break;
         }
@@ -1199,10 +1209,21 @@ fn arbitrate(
     let g = &tiles[cands[chosen].0.tile].geo;
     let radius = RIVAL_SHARE * f64::from(g.width.max(g.height)) * g.meters_per_pixel;
     if (a[0] - b[0]).hypot(a[1] - b[1]) <= radius {
-        return None;
+        return court
+            .least_beyond(best, &leads, radius)
+            .map(|lead| Verdict::Upheld { lead });
     }
     let (k, s) = court.holder(court.hyps[best]);
-    Some((k, s, least))
+    let lead = leads.iter().map(|v| v.1).fold(f64::INFINITY, f64::min);
+    Some(Verdict::Elsewhere { k, s, lead })
+}
+
+/// What the mosaic says of the confirmed place ([`arbitrate`]).
+enum Verdict {
+    /// It wins, leading every place beyond the rival radius by `lead` or more.
+    Upheld { lead: f64 },
+    /// Candidate `k` under `s` wins, leading every other place by `lead` or more.
+    Elsewhere { k: usize, s: Similarity2, lead: f64 },
 }
 
 /// A place the mosaic weighs: a candidate and a similarity from its BEV frame's pixels into its
@@ -1321,34 +1342,47 @@ impl<'a> Court<'a> {
         fresh.len()
     }
 
-    /// The place that wins the most duels (then the largest summed lead), and its least lead.
-    fn verdict(&self) -> Option<(usize, f64)> {
+    /// The place that wins the most duels (then the largest summed lead), and its lead over
+    /// each other place it dueled (that place's index and the lead).
+    fn verdict(&self) -> Option<(usize, Vec<(usize, f64)>)> {
         let ids: Vec<usize> = (0..self.hyps.len())
             .filter(|&a| self.drawn[a].is_some())
             .collect();
         let n = ids.len();
-        let lead: Vec<Vec<f64>> = crate::par::map(n, |i| {
+        let mut lead: Vec<Vec<(usize, f64)>> = crate::par::map(n, |i| {
             let a = ids[i];
             ids.iter()
                 .filter_map(|&b| match (&self.drawn[a], &self.drawn[b]) {
                     (Some(x), Some(y)) if a != b && self.apart(a, b) => {
-                        mosaic::duel(&self.grey, x, y)
+                        mosaic::duel(&self.grey, x, y).map(|v| (b, v))
                     }
                     _ => None,
                 })
                 .collect()
         });
         let key = |a: usize| {
-            let wins = lead[a].iter().filter(|v| **v > 0.0).count();
-            (wins, lead[a].iter().sum::<f64>())
+            let wins = lead[a].iter().filter(|v| v.1 > 0.0).count();
+            (wins, lead[a].iter().map(|v| v.1).sum::<f64>())
         };
         let best = (0..n).max_by(|&a, &b| {
             key(a)
                 .partial_cmp(&key(b))
                 .unwrap_or(std::cmp::Ordering::Equal)
         })?;
-        let least = lead[best].iter().copied().fold(f64::INFINITY, f64::min);
-        Some((ids[best], least))
+        Some((ids[best], lead.swap_remove(best)))
+    }
+
+    /// The least of `leads` over the places farther than `radius` from place `h`.
+    fn least_beyond(&self, h: usize, leads: &[(usize, f64)], radius: f64) -> Option<f64> {
+        let c = self.centres[h];
+        leads
+            .iter()
+            .filter(|(b, _)| {
+                let d = self.centres[*b];
+                (c[0] - d[0]).hypot(c[1] - d[1]) > radius
+            })
+            .map(|v| v.1)
+            .reduce(f64::min)
     }
 
     /// `h` expressed in the aligned candidate whose tile holds its BEV centre farthest from the

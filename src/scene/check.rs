@@ -1,6 +1,6 @@
 //! Structural checks of a scene: everything that needs no file access.
 
-use super::{Gallery, SCENE_FORMAT, Scene, xyz};
+use super::{Gallery, SCENE_FORMAT, Scene, geotiff, xyz};
 use crate::format::{FormatErrors, Problems};
 use std::collections::HashSet;
 
@@ -81,6 +81,13 @@ pub(super) fn structure(s: &Scene, file: &str) -> Result<(), FormatErrors> {
                 Vec::new()
             }
         },
+        // Its candidates need the file: only the source's own fields are checked here.
+        Gallery::Geotiff(src) => {
+            if let Err(e) = geotiff::check(src) {
+                p.add(format!("gallery.{}", e.field), e.problem);
+            }
+            Vec::new()
+        }
     };
     if let Some(gt) = &s.ground_truth {
         let ok = ids.is_empty() || ids.contains(&gt.tile_id);

@@ -114,6 +114,8 @@ pub struct LoadedScene {
     pub files: Box<dyn SceneFiles>,
     /// Every gallery candidate's footprint, in gallery order.
     pub footprints: Vec<Footprint>,
+    /// A `geotiff` gallery's orthophoto, decoded once.
+    pub ortho: Option<std::sync::Arc<super::geotiff::Ortho>>,
     /// Names the scene in messages (its scene.json path).
     pub label: String,
 }
@@ -255,7 +257,20 @@ pub fn load_from(
             format!("{v:?} does not exist")
         });
     }
-    let footprints = match scene.footprints(|_, t| size(&t.image)) {
+    let ortho = match &scene.gallery {
+        super::Gallery::Geotiff(src) => match files.read(&src.url) {
+            Ok(bytes) => super::geotiff::read(&bytes, &src.url)
+                .map_err(|e| p.add("gallery.url", e.to_string()))
+                .ok()
+                .map(std::sync::Arc::new),
+            Err(e) => {
+                p.add("gallery.url", e);
+                None
+            }
+        },
+        _ => None,
+    };
+    let footprints = match scene.footprints(|_, t| size(&t.image), ortho.as_deref()) {
         Ok(f) => f,
         Err(FormatErrors(list)) => {
             for e in list {
@@ -269,6 +284,7 @@ pub fn load_from(
         scene,
         files,
         footprints,
+        ortho,
         label: label.into(),
     })
 }

@@ -7,6 +7,7 @@
 pub mod archive;
 mod check;
 mod files;
+pub mod geotiff;
 pub mod xyz;
 
 use crate::format::{FormatErrors, parse_json};
@@ -78,12 +79,29 @@ pub struct XyzSource {
     pub stride_px: u32,
 }
 
+/// An orthophoto (a GeoTIFF or COG among the scene's files) cut into square north-up
+/// candidates (scene/geotiff/cut.rs).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GeotiffSource {
+    pub url: String,
+    pub crop_px: u32,
+    pub stride_px: u32,
+    /// The part of the orthophoto to search (all of it when absent).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bbox: Option<BBox>,
+    /// The candidates' ground resolution (the file's own at its centre when absent).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub meters_per_pixel: Option<f64>,
+}
+
 /// The satellite gallery to search.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 #[serde(tag = "kind", rename_all = "lowercase")]
 pub enum Gallery {
     Tiles { tiles: Vec<Tile> },
     Xyz(XyzSource),
+    Geotiff(GeotiffSource),
 }
 
 /// By hand rather than derived: serde's internally tagged enums buffer their content and lose
@@ -115,8 +133,9 @@ impl<'de> Deserialize<'de> for Gallery {
                 tiles: inner::<Tiles, _>(map.into())?.tiles,
             }),
             Some("xyz") => Ok(Gallery::Xyz(inner(map.into())?)),
+            Some("geotiff") => Ok(Gallery::Geotiff(inner(map.into())?)),
             _ => Err(D::Error::custom(format!(
-                "kind: {} is not \"tiles\" or \"xyz\"",
+                "kind: {} is not \"tiles\", \"xyz\" or \"geotiff\"",
                 kind.map_or("missing".into(), |k| k.to_string())
             ))),
         }
@@ -163,10 +182,12 @@ impl Scene {
     }
 
     /// Every gallery candidate with its footprint. A `tiles` gallery needs each image's size
-    /// (`tile_size`); an `xyz` gallery's candidates are cut as the spec says.
+    /// (`tile_size`), a `geotiff` gallery its decoded orthophoto (`ortho`); an `xyz` gallery's
+    /// candidates are cut as the spec says.
     pub fn footprints(
         &self,
         tile_size: impl Fn(usize, &Tile) -> Result<(u32, u32), String>,
+        ortho: Option<&geotiff::Ortho>,
     ) -> Result<Vec<Footprint>, FormatErrors> {
         let mut p = crate::format::Problems::new("scene.json");
         let out = match &self.gallery {
@@ -191,6 +212,17 @@ impl Scene {
                 p.add("gallery", e.to_string());
                 Vec::new()
             }),
+            Gallery::Geotiff(src) => match ortho.map(|o| geotiff::candidates(src, o)) {
+                Some(Ok(c)) => c,
+                Some(Err(e)) => {
+                    p.add("gallery", e.to_string());
+                    Vec::new()
+                }
+                None => {
+                    p.add("gallery.url", format!("{:?} was not read", src.url));
+                    Vec::new()
+                }
+            },
         };
         p.finish().map(|_| out)
     }

@@ -3,7 +3,7 @@
 
 use super::SceneFiles;
 use super::{Footprint, XyzSource};
-use crate::geo::{self, LatLon, TILE_SIZE};
+use crate::geo::{self, BBox, LatLon, TILE_SIZE};
 use image::{RgbImage, imageops};
 
 /// Highest zoom accepted (no provider serves more).
@@ -13,41 +13,32 @@ pub const MAX_CANDIDATES: usize = 20_000;
 /// Largest mosaic, in pixels (about 200 MB of RGB).
 pub const MAX_MOSAIC_PX: u64 = 64 * 1024 * 1024;
 
-/// A problem with an `xyz` source, `field` relative to `gallery`.
+/// A problem with a gallery source (`xyz`, `geotiff`), `field` relative to `gallery`.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error("{field}: {problem}")]
-pub struct XyzError {
+pub struct SourceError {
     pub field: String,
     pub problem: String,
 }
 
-fn err(field: &str, problem: String) -> XyzError {
-    XyzError {
+fn err(field: &str, problem: String) -> SourceError {
+    SourceError {
         field: field.into(),
         problem,
     }
 }
 
 /// The bbox as a global pixel rectangle `[x0, x1) × [y0, y1)` at the source's zoom.
-pub fn pixel_rect(src: &XyzSource) -> Result<(u32, u32, u32, u32), XyzError> {
+pub fn pixel_rect(src: &XyzSource) -> Result<(u32, u32, u32, u32), SourceError> {
     if src.zoom > MAX_ZOOM {
         return Err(err("zoom", format!("{} is above {MAX_ZOOM}", src.zoom)));
     }
     let b = src.bbox;
-    let fin = [b.west, b.south, b.east, b.north]
-        .iter()
-        .all(|v| v.is_finite());
-    let lat_ok = |v: f64| v.abs() <= geo::MERCATOR_MAX_LAT;
-    if !fin || b.west < -180.0 || b.east > 180.0 || !lat_ok(b.south) || !lat_ok(b.north) {
+    check_bbox(&b)?;
+    if b.south.abs().max(b.north.abs()) > geo::MERCATOR_MAX_LAT {
         return Err(err(
             "bbox",
             format!("{b:?} is outside the Web Mercator square"),
-        ));
-    }
-    if b.west >= b.east || b.south >= b.north {
-        return Err(err(
-            "bbox",
-            format!("{b:?} needs west < east and south < north"),
         ));
     }
     let px = |lat, lon| geo::to_global_px(LatLon::new(lat, lon), src.zoom);
@@ -61,22 +52,44 @@ pub fn pixel_rect(src: &XyzSource) -> Result<(u32, u32, u32, u32), XyzError> {
     ))
 }
 
-/// The candidates of an `xyz` source, checking the template, zoom, bbox, crop and stride.
-pub fn candidates(src: &XyzSource) -> Result<Vec<Footprint>, XyzError> {
-    check_template(&src.url)?;
-    if !(16..=4096).contains(&src.crop_px) {
-        return Err(err(
-            "crop_px",
-            format!("{} is not in 16..=4096", src.crop_px),
-        ));
+/// Checks a source's candidate side and the stride between candidates (pixels).
+pub fn check_crop(crop_px: u32, stride_px: u32) -> Result<(), SourceError> {
+    if !(16..=4096).contains(&crop_px) {
+        return Err(err("crop_px", format!("{crop_px} is not in 16..=4096")));
     }
-    if src.stride_px == 0 || src.stride_px > src.crop_px {
-        let s = src.stride_px;
+    if stride_px == 0 || stride_px > crop_px {
         return Err(err(
             "stride_px",
-            format!("{s} is not in 1..=crop_px ({})", src.crop_px),
+            format!("{stride_px} is not in 1..=crop_px ({crop_px})"),
         ));
     }
+    Ok(())
+}
+
+/// Checks that a bbox is finite, on Earth and not empty.
+pub fn check_bbox(b: &BBox) -> Result<(), SourceError> {
+    let fin = [b.west, b.south, b.east, b.north]
+        .iter()
+        .all(|v| v.is_finite());
+    if !fin || b.west < -180.0 || b.east > 180.0 || b.south < -90.0 || b.north > 90.0 {
+        return Err(err(
+            "bbox",
+            format!("{b:?} is not a longitude/latitude box"),
+        ));
+    }
+    if b.west >= b.east || b.south >= b.north {
+        return Err(err(
+            "bbox",
+            format!("{b:?} needs west < east and south < north"),
+        ));
+    }
+    Ok(())
+}
+
+/// The candidates of an `xyz` source, checking the template, zoom, bbox, crop and stride.
+pub fn candidates(src: &XyzSource) -> Result<Vec<Footprint>, SourceError> {
+    check_template(&src.url)?;
+    check_crop(src.crop_px, src.stride_px)?;
     let (x0, y0, x1, y1) = pixel_rect(src)?;
     let (w, h) = (x1 - x0, y1 - y0);
     if w < src.crop_px || h < src.crop_px {
@@ -124,7 +137,7 @@ pub fn candidates(src: &XyzSource) -> Result<Vec<Footprint>, XyzError> {
 }
 
 /// Templates are `http(s)://…` or relative to the scene folder, with `{z}`, `{x}` and `{y}`.
-pub fn check_template(url: &str) -> Result<(), XyzError> {
+pub fn check_template(url: &str) -> Result<(), SourceError> {
     for key in ["{z}", "{x}", "{y}"] {
         if !url.contains(key) {
             return Err(err("url", format!("{url:?} has no {key}")));
@@ -179,7 +192,7 @@ impl TileFetcher for SceneTiles<'_> {
 }
 
 /// Every tile (z, x, y) that the source's bbox needs, row by row.
-pub fn tiles(src: &XyzSource) -> Result<Vec<(u32, u32, u32)>, XyzError> {
+pub fn tiles(src: &XyzSource) -> Result<Vec<(u32, u32, u32)>, SourceError> {
     let (x0, y0, x1, y1) = pixel_rect(src)?;
     let t = TILE_SIZE as u32;
     Ok((y0 / t..=(y1 - 1) / t)
@@ -198,7 +211,7 @@ pub struct Mosaic {
 }
 
 /// Fetches and pastes every tile covering the source's bbox. Fails only when no tile arrived.
-pub fn mosaic(src: &XyzSource, fetcher: &dyn TileFetcher) -> Result<Mosaic, XyzError> {
+pub fn mosaic(src: &XyzSource, fetcher: &dyn TileFetcher) -> Result<Mosaic, SourceError> {
     let (x0, y0, x1, y1) = pixel_rect(src)?;
     let t = TILE_SIZE as u32;
     let mut image = RgbImage::new(x1 - x0, y1 - y0);

@@ -5,6 +5,8 @@
 //! the town's style are options ([`look`], [`world::Town`]).
 
 mod light;
+mod sources;
+use sources::{write_geotiff, write_xyz};
 pub mod look;
 mod noise;
 pub mod render;
@@ -16,7 +18,7 @@ pub use world::Town;
 
 use crate::camera::{Camera, Vec3};
 use crate::geo::{self, LatLon};
-use crate::scene::{Frame, Gallery, GroundTruth, SCENE_FORMAT, Scene, Tile, TruePose, XyzSource};
+use crate::scene::{Frame, Gallery, GroundTruth, SCENE_FORMAT, Scene, Tile, TruePose};
 use image::RgbImage;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -91,6 +93,9 @@ pub struct SynthConfig {
     pub distractors: usize,
     /// Write the XYZ pyramid and `scene-xyz.json`.
     pub xyz: bool,
+    /// Write the world as one UTM orthophoto, `ortho.tif`, and `scene-geotiff.json`.
+    #[serde(default, skip_serializing_if = "is_default")]
+    pub geotiff: bool,
     /// UAV image degradations: Gaussian noise (grey levels), blur (px), exposure jitter (stops).
     pub noise: f64,
     pub blur_px: f32,
@@ -135,6 +140,7 @@ impl Default for SynthConfig {
             tile_mpp: 0.25,
             distractors: 1,
             xyz: true,
+            geotiff: false,
             noise: 0.0,
             blur_px: 0.0,
             exposure_stops: 0.0,
@@ -431,12 +437,46 @@ pub fn generate_files(cfg: &SynthConfig) -> Result<(Synthesized, Files), SynthEr
             gallery: Gallery::Xyz(src),
             ground_truth: Some(GroundTruth {
                 tile_id: nearest(&near),
-                frames: truth,
+                frames: truth.clone(),
             }),
             ..scene.clone()
         };
         write(out, "scene-xyz.json", xyz_scene.to_json().into_bytes());
         lap("XYZ pyramid", &mut t);
+    }
+    if cfg.geotiff {
+        let (src, bytes) = write_geotiff(&ortho, &world, cfg, origin)?;
+        // The candidates as a user's run cuts them, from the file read back.
+        let cands = crate::scene::geotiff::read(&bytes, &src.url)
+            .map_err(|e| e.to_string())
+            .and_then(|o| crate::scene::geotiff::candidates(&src, &o).map_err(|e| e.to_string()))
+            .map_err(|problem| SynthError::Config {
+                field: "geotiff",
+                problem,
+            })?;
+        let near: Vec<(String, f64, f64)> = cands
+            .iter()
+            .map(|c| {
+                let (e, n) = geo::east_north(origin, c.center);
+                (c.id.clone(), e, n)
+            })
+            .collect();
+        write(out, &src.url, bytes);
+        let geotiff_scene = Scene {
+            name: format!("{name}-geotiff"),
+            gallery: Gallery::Geotiff(src),
+            ground_truth: Some(GroundTruth {
+                tile_id: nearest(&near),
+                frames: truth,
+            }),
+            ..scene.clone()
+        };
+        write(
+            out,
+            "scene-geotiff.json",
+            geotiff_scene.to_json().into_bytes(),
+        );
+        lap("GeoTIFF orthophoto", &mut t);
     }
     let truth_file = serde_json::json!({
         "config": cfg,
@@ -569,79 +609,6 @@ fn write_tiles(
         }
     }
     Ok(tiles)
-}
-
-/// The same imagery as Web Mercator tiles `xyz/{z}/{x}/{y}.jpg` at the three zooms up to the
-/// one closest to the gallery's resolution; returns the source describing the finest zoom.
-fn write_xyz(
-    ortho: &RgbImage,
-    w: &World,
-    cfg: &SynthConfig,
-    origin: LatLon,
-    out: &mut Files,
-) -> Result<XyzSource, SynthError> {
-    let cfg_err = |e: geo::GeoError| SynthError::Config {
-        field: "lat/lon",
-        problem: e.to_string(),
-    };
-    let mut zmax = 0;
-    while zmax < 22 && geo::mercator_mpp(cfg.lat, zmax + 1).map_err(cfg_err)? >= cfg.tile_mpp * 0.75
-    {
-        zmax += 1;
-    }
-    let half = w.size_m() / 2.0;
-    let nw = geo::from_east_north(origin, -half, half);
-    let se = geo::from_east_north(origin, half, -half);
-    for z in zmax.saturating_sub(2)..=zmax {
-        let (tx0, ty0) = geo::tile_of(nw, z).map_err(cfg_err)?;
-        let (tx1, ty1) = geo::tile_of(se, z).map_err(cfg_err)?;
-        for tx in tx0..=tx1 {
-            for ty in ty0..=ty1 {
-                // World positions of the tile's corners; the map is smooth, so interpolate.
-                let corner = |a: f64, b: f64| -> Result<(f64, f64), SynthError> {
-                    let p = geo::from_global_px(
-                        f64::from(tx) * 256.0 + a,
-                        f64::from(ty) * 256.0 + b,
-                        z,
-                    )
-                    .map_err(cfg_err)?;
-                    Ok(geo::east_north(origin, p))
-                };
-                let (c00, c10, c01, c11) = (
-                    corner(0.0, 0.0)?,
-                    corner(256.0, 0.0)?,
-                    corner(0.0, 256.0)?,
-                    corner(256.0, 256.0)?,
-                );
-                let img = RgbImage::from_fn(256, 256, |a, b| {
-                    let (u, v) = ((f64::from(a) + 0.5) / 256.0, (f64::from(b) + 0.5) / 256.0);
-                    let l = |k: fn((f64, f64)) -> f64| {
-                        k(c00) * (1.0 - u) * (1.0 - v)
-                            + k(c10) * u * (1.0 - v)
-                            + k(c01) * (1.0 - u) * v
-                            + k(c11) * u * v
-                    };
-                    image::Rgb(ortho_px(ortho, w, l(|c| c.0), l(|c| c.1), cfg.tile_mpp))
-                });
-                save_jpeg(out, &img, &format!("xyz/{z}/{tx}/{ty}.jpg"), 85)?;
-            }
-        }
-    }
-    let inset = 2.0;
-    let nw = geo::from_east_north(origin, -half + inset, half - inset);
-    let se = geo::from_east_north(origin, half - inset, -half + inset);
-    Ok(XyzSource {
-        url: "xyz/{z}/{x}/{y}.jpg".into(),
-        zoom: zmax,
-        bbox: geo::BBox {
-            west: nw.lon,
-            south: se.lat,
-            east: se.lon,
-            north: nw.lat,
-        },
-        crop_px: cfg.tile_px,
-        stride_px: cfg.tile_px / 2,
-    })
 }
 
 /// The cameras of the clip.

@@ -25,7 +25,7 @@ fn run(cfg: &SynthConfig) -> (Synthesized, Files) {
 fn tiles(s: &Synthesized) -> &[Tile] {
     match &s.scene.gallery {
         Gallery::Tiles { tiles } => tiles,
-        Gallery::Xyz(_) => panic!("a tiles gallery"),
+        _ => panic!("a tiles gallery"),
     }
 }
 

@@ -66,12 +66,15 @@ pub fn evaluate(
         serde_wasm_bindgen::from_value(tile_sizes).map_err(|e| err(format!("tile_sizes: {e}")))?
     };
     let fps = scene
-        .footprints(|_, t| {
-            sizes
-                .get(&t.id)
-                .copied()
-                .ok_or_else(|| format!("no size given for tile {:?}", t.id))
-        })
+        .footprints(
+            |_, t| {
+                sizes
+                    .get(&t.id)
+                    .copied()
+                    .ok_or_else(|| format!("no size given for tile {:?}", t.id))
+            },
+            None,
+        )
         .map_err(|e| err(e.to_string()))?;
     let r =
         LocResult::from_json(result_json, "result.json", &scene).map_err(|e| err(e.to_string()))?;

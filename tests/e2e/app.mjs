@@ -81,6 +81,11 @@ try {
   if (cands !== 10) fail(`expected 10 candidate rectangles, found ${cands}`);
   if (chosen !== 1) fail(`expected one chosen candidate, found ${chosen}`);
   if (!metrics.some((m) => m.startsWith("R@1"))) fail("no metrics shown");
+  // The stage bar: the pipeline's stages in its order, each drawn, none hidden.
+  const bar = await page.$$eval("#timing-bar rect.stage", (l) => l.map((r) => r.dataset.stage));
+  console.log(`e2e: stage bar: ${bar.join(" → ")}`);
+  const order = ["reconstruct", "ground", "BEV", "retrieval", "alignment", "validation", "confirmation", "pose"];
+  if (bar.join() !== order.join()) fail(`expected the stage bar ${order.join(" → ")}, found ${bar.join(" → ")}`);
   mkdirSync(dirname(shot), { recursive: true });
   await page.screenshot({ path: shot, fullPage: true });
   console.log(`e2e: screenshot ${shot}`);

@@ -1,0 +1,158 @@
+//! The world's imagery as the gallery sources a user brings: an XYZ pyramid of Web Mercator
+//! tiles and one UTM orthophoto GeoTIFF.
+
+use super::{Files, SynthConfig, SynthError, World, ortho_px, save_jpeg};
+use crate::geo::{self, LatLon};
+use crate::scene::{GeotiffSource, XyzSource};
+use image::RgbImage;
+
+/// The world as one orthophoto on the UTM grid of its zone (turned from the world's north by
+/// the meridians' convergence, as a real one is) at the gallery's resolution, as GeoTIFF
+/// bytes with the source that cuts it.
+pub(super) fn write_geotiff(
+    ortho: &RgbImage,
+    w: &World,
+    cfg: &SynthConfig,
+    origin: LatLon,
+) -> Result<(GeotiffSource, Vec<u8>), SynthError> {
+    let cfg_err = |e: geo::GeoError| SynthError::Config {
+        field: "lat/lon",
+        problem: e.to_string(),
+    };
+    let zone = geo::UtmZone::of(origin).map_err(cfg_err)?;
+    let half = w.size_m() / 2.0;
+    let mut corners = Vec::new();
+    for (e, n) in [(-half, -half), (half, -half), (-half, half), (half, half)] {
+        corners.push(geo::to_utm_in(geo::from_east_north(origin, e, n), zone).map_err(cfg_err)?);
+    }
+    let min = |f: fn(&geo::Utm) -> f64| corners.iter().map(f).fold(f64::INFINITY, f64::min);
+    let max = |f: fn(&geo::Utm) -> f64| corners.iter().map(f).fold(f64::NEG_INFINITY, f64::max);
+    let (e0, n1) = (min(|u| u.easting), max(|u| u.northing));
+    let mpp = cfg.tile_mpp;
+    let width = ((max(|u| u.easting) - e0) / mpp).ceil() as u32;
+    let height = ((n1 - min(|u| u.northing)) / mpp).ceil() as u32;
+    // The world position of a pixel corner, exact every STEP pixels and bilinear between.
+    const STEP: u32 = 64;
+    let world_at = |x: u32, y: u32| -> Result<(f64, f64), SynthError> {
+        let u = geo::Utm {
+            zone,
+            easting: e0 + f64::from(x) * mpp,
+            northing: n1 - f64::from(y) * mpp,
+        };
+        Ok(geo::east_north(origin, geo::from_utm(u).map_err(cfg_err)?))
+    };
+    let nodes = |len: u32| len.div_ceil(STEP) + 1;
+    let mut grid = Vec::new();
+    for j in 0..nodes(height) {
+        for i in 0..nodes(width) {
+            grid.push(world_at(i * STEP, j * STEP)?);
+        }
+    }
+    let img = RgbImage::from_fn(width, height, |x, y| {
+        let (i, j) = ((x / STEP) as usize, (y / STEP) as usize);
+        let at = |a: usize, b: usize| grid[b * nodes(width) as usize + a];
+        let (u, v) = (
+            (f64::from(x % STEP) + 0.5) / f64::from(STEP),
+            (f64::from(y % STEP) + 0.5) / f64::from(STEP),
+        );
+        let (c00, c10, c01, c11) = (at(i, j), at(i + 1, j), at(i, j + 1), at(i + 1, j + 1));
+        let l = |k: fn((f64, f64)) -> f64| {
+            k(c00) * (1.0 - u) * (1.0 - v)
+                + k(c10) * u * (1.0 - v)
+                + k(c01) * (1.0 - u) * v
+                + k(c11) * u * v
+        };
+        image::Rgb(ortho_px(ortho, w, l(|c| c.0), l(|c| c.1), mpp))
+    });
+    let georef = crate::scene::geotiff::Georef {
+        crs: crate::scene::geotiff::Crs::Utm(zone),
+        origin: [e0, n1],
+        pixel: [mpp, mpp],
+    };
+    let bytes =
+        crate::scene::geotiff::write(&img, &georef).map_err(|problem| SynthError::Config {
+            field: "geotiff",
+            problem,
+        })?;
+    let src = GeotiffSource {
+        url: "ortho.tif".into(),
+        crop_px: cfg.tile_px,
+        stride_px: cfg.tile_px / 2,
+        bbox: None,
+        meters_per_pixel: None,
+    };
+    Ok((src, bytes))
+}
+
+/// The same imagery as Web Mercator tiles `xyz/{z}/{x}/{y}.jpg` at the three zooms up to the
+/// one closest to the gallery's resolution; returns the source describing the finest zoom.
+pub(super) fn write_xyz(
+    ortho: &RgbImage,
+    w: &World,
+    cfg: &SynthConfig,
+    origin: LatLon,
+    out: &mut Files,
+) -> Result<XyzSource, SynthError> {
+    let cfg_err = |e: geo::GeoError| SynthError::Config {
+        field: "lat/lon",
+        problem: e.to_string(),
+    };
+    let mut zmax = 0;
+    while zmax < 22 && geo::mercator_mpp(cfg.lat, zmax + 1).map_err(cfg_err)? >= cfg.tile_mpp * 0.75
+    {
+        zmax += 1;
+    }
+    let half = w.size_m() / 2.0;
+    let nw = geo::from_east_north(origin, -half, half);
+    let se = geo::from_east_north(origin, half, -half);
+    for z in zmax.saturating_sub(2)..=zmax {
+        let (tx0, ty0) = geo::tile_of(nw, z).map_err(cfg_err)?;
+        let (tx1, ty1) = geo::tile_of(se, z).map_err(cfg_err)?;
+        for tx in tx0..=tx1 {
+            for ty in ty0..=ty1 {
+                // World positions of the tile's corners; the map is smooth, so interpolate.
+                let corner = |a: f64, b: f64| -> Result<(f64, f64), SynthError> {
+                    let p = geo::from_global_px(
+                        f64::from(tx) * 256.0 + a,
+                        f64::from(ty) * 256.0 + b,
+                        z,
+                    )
+                    .map_err(cfg_err)?;
+                    Ok(geo::east_north(origin, p))
+                };
+                let (c00, c10, c01, c11) = (
+                    corner(0.0, 0.0)?,
+                    corner(256.0, 0.0)?,
+                    corner(0.0, 256.0)?,
+                    corner(256.0, 256.0)?,
+                );
+                let img = RgbImage::from_fn(256, 256, |a, b| {
+                    let (u, v) = ((f64::from(a) + 0.5) / 256.0, (f64::from(b) + 0.5) / 256.0);
+                    let l = |k: fn((f64, f64)) -> f64| {
+                        k(c00) * (1.0 - u) * (1.0 - v)
+                            + k(c10) * u * (1.0 - v)
+                            + k(c01) * (1.0 - u) * v
+                            + k(c11) * u * v
+                    };
+                    image::Rgb(ortho_px(ortho, w, l(|c| c.0), l(|c| c.1), cfg.tile_mpp))
+                });
+                save_jpeg(out, &img, &format!("xyz/{z}/{tx}/{ty}.jpg"), 85)?;
+            }
+        }
+    }
+    let inset = 2.0;
+    let nw = geo::from_east_north(origin, -half + inset, half - inset);
+    let se = geo::from_east_north(origin, half - inset, -half + inset);
+    Ok(XyzSource {
+        url: "xyz/{z}/{x}/{y}.jpg".into(),
+        zoom: zmax,
+        bbox: geo::BBox {
+            west: nw.lon,
+            south: se.lat,
+            east: se.lon,
+            north: nw.lat,
+        },
+        crop_px: cfg.tile_px,
+        stride_px: cfg.tile_px / 2,
+    })
+}
