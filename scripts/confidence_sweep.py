@@ -8,10 +8,11 @@ not rerun (it can change with the ramp), so this is an estimate around the measu
 (Rows written before the bench recorded the place's peak hold the chosen candidate's instead,
 and recompute too low.) A row is right when its median position error is at most 10 m.
 
-With --lead, the margin's ramp stays at the shipped one and the mosaic's lead's ramp
-(LEAD_UNSURE, LEAD_SURE of confirm.rs) is swept instead: a row whose place the mosaic upheld
-(`mosaic_lead` set) gets `confirm::upheld`'s confidence. That recomputation is exact: the lead
-changes no choice.
+With --lead, the margin's ramp stays at the shipped one and a candidate use of the mosaic's
+lead (the bench's `mosaic_lead`, recorded but not weighed by the localizer) is swept: a row with
+a lead gets max(its confidence without the runner-up, agreement (0.5 when unknown) × strength ×
+ramp(lead)) less the runner-up's claim × (1 − ramp(lead)). The lead changes no choice, so this
+is what the localizer would report with that weighing (README, "The mosaic's lead").
 
 usage: scripts/confidence_sweep.py [--lead] NAME=A/bench.json[,B/bench.json...] [NAME=...]
 (each NAME pools its files' rows: a split and its site-removed run, for example)
@@ -40,7 +41,7 @@ def confidence(row, margin_ramp):
 
 
 def with_lead(row, lead_ramp):
-    """confirm::upheld: the lead stands for the margin, and outweighs the runner-up."""
+    """The candidate weighing: the lead stands for the margin, and outweighs the runner-up."""
     lead = row.get("mosaic_lead")
     if lead_ramp is None or lead is None:
         return row["confidence"]

@@ -157,7 +157,7 @@ pub struct SceneRow {
     pub rival: Option<f64>,
     /// The share of independent placements that agree with the chosen one.
     pub agreement: Option<f64>,
-    /// The gallery's mosaic's least lead for the chosen place, when it upheld it.
+    /// The gallery's mosaic's least lead for the chosen place (`Localization::mosaic_lead`).
     pub mosaic_lead: Option<f64>,
     /// The mean offset (east, north; m) of the localized frames from their true positions.
     pub offset_m: Option<[f64; 2]>,

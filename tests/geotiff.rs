@@ -377,6 +377,13 @@ fn written_geotiffs_read_back_exactly() {
         assert_eq!((o.width, o.height), (70, 50));
         assert_eq!(o.rgb, img.as_raw().clone());
         assert!(o.valid.iter().all(|v| *v));
+        // Cut short (the writer puts the directory last, as many tools do): named, not a panic.
+        let err = geotiff::read(&bytes[..bytes.len() / 2], "written.tif").unwrap_err();
+        assert!(matches!(err, GeoTiffError::Truncated { .. }), "{err}");
+        assert!(
+            err.to_string().starts_with("written.tif: truncated"),
+            "{err}"
+        );
     }
 }
 

@@ -17,9 +17,6 @@ const PEAK_SURE: f64 = 0.55;
 /// 0.17–0.38; the site-removed galleries of both −0.25–0.19 (README, "Confidence").
 const MARGIN_UNSURE: f64 = 0.05;
 const MARGIN_SURE: f64 = 0.25;
-/// The mosaic's least lead of an upheld place mapped to 0 and to 1 (its distinctness).
-const LEAD_UNSURE: f64 = 10.0;
-const LEAD_SURE: f64 = 11.0;
 
 /// A check of a contender's place: its tile aligned with one half of the clip, or another
 /// gallery tile aligned with the whole clip.
@@ -46,8 +43,10 @@ pub struct Confirmed {
     /// Whether the gallery's mosaic put the answer elsewhere than this confirmation did
     /// (the answer is then the mosaic's, unconfirmed).
     pub overruled: bool,
-    /// The mosaic's least lead for this place over the places beyond the rival radius, when it
-    /// upheld the place ([`upheld`]).
+    /// The gallery's mosaic's least lead for this place: over the places beyond the rival radius
+    /// when it upheld the place, over every other place when it overruled the confirmation.
+    /// Recorded, not weighed: on the tuning runs it does not separate right answers from wrong
+    /// ones (README, "The mosaic's lead").
     pub mosaic_lead: Option<f64>,
 }
 
@@ -149,23 +148,6 @@ pub fn confirm(
     }
 }
 
-/// The confirmed place `c` once the gallery's mosaic has upheld it, leading every place beyond
-/// the rival radius by `lead`: the mosaic judges the whole BEV against the gallery as one map,
-/// so its lead is distinctness the tile's own margin could not see (a grid's blocks are alike
-/// within a tile) and weighs against the runner-up, which it is among the places beaten.
-/// Distinctness is the larger of the two ramps; the runner-up's claim shrinks by the lead's.
-pub fn upheld(c: Confirmed, lead: f64) -> Confirmed {
-    let ramp = |v: f64| ((v - LEAD_UNSURE) / (LEAD_SURE - LEAD_UNSURE)).clamp(0.0, 1.0);
-    let own = confidence(c.agreement, c.peak, c.margin)
-        .max(confidence(c.agreement, c.peak, f64::INFINITY) * ramp(lead));
-    let rival = c.rival.map_or(0.0, |r| r.1) * (1.0 - ramp(lead));
-    Confirmed {
-        confidence: (own - rival).max(0.0),
-        mosaic_lead: Some(lead),
-        ..c
-    }
-}
-
 /// Absolute evidence only (the softmax is relative to whatever else was retrieved): the share of
 /// the verdicts covering the place that agree (0.5 when none covers it) times
 /// `0.5 + 0.5 · strength`, the place's best correlation between `PEAK_UNSURE` and `PEAK_SURE`,
@@ -189,38 +171,6 @@ mod tests {
             theta: 0.5,
             footprint: [-600.0, -600.0, 600.0, 600.0],
         }
-    }
-
-    #[test]
-    fn a_mosaic_lead_stands_for_the_margin_and_outweighs_the_rival() {
-        // A grid answer: well correlated and agreed on, but no margin within its tile and a
-        // runner-up a block away confirmed as well.
-        let (agreement, peak, margin) = (Some(0.9), 0.45, 0.0);
-        let claim = confidence(agreement, peak, f64::INFINITY);
-        let c = Confirmed {
-            chosen: 0,
-            agreement,
-            peak,
-            margin,
-            rival: Some((1, 0.7 * claim)),
-            confidence: 0.0,
-            overruled: false,
-            mosaic_lead: None,
-        };
-        // Too small a lead changes nothing but the record.
-        let weak = upheld(c, LEAD_UNSURE);
-        assert_eq!(weak.confidence, c.confidence);
-        assert_eq!(weak.mosaic_lead, Some(LEAD_UNSURE));
-        // A sure lead: the place is as sure as its evidence, and the rival counts for nothing.
-        let sure = upheld(c, LEAD_SURE);
-        assert!(
-            (sure.confidence - claim).abs() < 1e-12,
-            "{}",
-            sure.confidence
-        );
-        // Halfway: some of each.
-        let half = upheld(c, 0.5 * (LEAD_UNSURE + LEAD_SURE));
-        assert!(half.confidence > 0.0 && half.confidence < claim);
     }
 
     #[test]

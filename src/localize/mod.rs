@@ -155,8 +155,7 @@ pub struct Localization {
     pub margin: f64,
     /// The runner-up place's confidence before the lead was taken (`None`: no other contender).
     pub rival: Option<f64>,
-    /// The gallery's mosaic's least lead for the chosen place over the places beyond the rival
-    /// radius, when the mosaic upheld it ([`confirm::upheld`]).
+    /// The gallery's mosaic's least lead for the chosen place ([`confirm::Confirmed::mosaic_lead`]).
     pub mosaic_lead: Option<f64>,
     /// The BEV the chosen candidate was aligned with (north-up after a refinement round).
     pub bev: Bev,
@@ -1103,7 +1102,12 @@ fn overrule(
     let tol = agreement_tol_m(&tiles[cands[c.chosen].0.tile].geo);
     let (k, s, lead) = match arbitrate(m, cands, c.chosen, points, tiles, tol) {
         None => return c,
-        Some(Verdict::Upheld { lead }) => return confirm::upheld(c, lead),
+        Some(Verdict::Upheld { lead }) => {
+            return confirm::Confirmed {
+                mosaic_lead: Some(lead),
+                ..c
+            };
+        }
         Some(Verdict::Elsewhere { k, s, lead }) => (k, s, lead),
     };
     let origin = tiles[cands[c.chosen].0.tile].geo.center;
@@ -1133,7 +1137,7 @@ fn overrule(
         rival: None,
         confidence: 0.0,
         overruled: true,
-        mosaic_lead: None,
+        mosaic_lead: Some(lead),
     }
 }
 
