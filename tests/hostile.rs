@@ -523,3 +523,46 @@ fn weights_that_are_dev_zero_are_not_read() {
     assert!(!o.status.success());
     expect(&stderr(&o), &["zero", "not a regular file"]);
 }
+
+/// A `geotiff` gallery whose orthophoto is missing, cut short, rotated or in another CRS: one
+/// line naming `gallery.url`, the file and the problem, before anything runs.
+#[test]
+fn bad_orthophotos_are_named() {
+    let gallery = |v: &mut Value| {
+        v["gallery"] =
+            json!({"kind": "geotiff", "url": "ortho.tif", "crop_px": 16, "stride_px": 8});
+        v.as_object_mut().unwrap().remove("ground_truth");
+    };
+    let e = load_err(gallery);
+    expect(&e, &["gallery.url", "ortho.tif"]);
+    let fixture = |name: &'static str| {
+        move |dir: &Path| {
+            let src = Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("tests/data/geotiff")
+                .join(name);
+            std::fs::copy(src, dir.join("ortho.tif")).unwrap();
+        }
+    };
+    for (name, problem) in [
+        ("truncated.tif", "ortho.tif: truncated"),
+        ("rotated.tif", "ortho.tif: rotated"),
+        ("lambert93.tif", "EPSG 2154"),
+        ("uint16.tif", "16-bit"),
+    ] {
+        let e = load_err_with(gallery, fixture(name));
+        expect(&e, &["gallery.url", problem]);
+    }
+    // A good file whose candidates do not fit: named under its field.
+    let big = |v: &mut Value| {
+        gallery(v);
+        v["gallery"]["crop_px"] = json!(4096);
+        v["gallery"]["stride_px"] = json!(64);
+    };
+    let e = load_err_with(big, fixture("utm32n_deflate_tiled.tif"));
+    expect(&e, &["gallery", "crop_px", "4096"]);
+    let remote = |v: &mut Value| {
+        gallery(v);
+        v["gallery"]["url"] = json!("https://example.org/ortho.tif");
+    };
+    expect(&load_err(remote), &["gallery.url", "range requests"]);
+}
