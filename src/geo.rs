@@ -370,3 +370,61 @@ pub fn from_east_north(origin: LatLon, east: f64, north: f64) -> LatLon {
     }
     p
 }
+
+/// A smooth map of an image's continuous pixel coordinates to points of the plane (another
+/// image's pixels, or east/north metres), evaluated exactly every `step` pixels and bilinearly
+/// between: the maps between CRSs, tangent planes and Mercator tiles bend so slowly that a
+/// grid of 16–256 px is exact to well under a millimetre on the ground, at a fraction of the
+/// cost of mapping every pixel.
+pub struct GridMap {
+    step: f64,
+    cols: usize,
+    nodes: Vec<Option<[f64; 2]>>,
+}
+
+impl GridMap {
+    /// The map of a `width`×`height` image, `f` evaluated at the grid's nodes (pixel corners
+    /// every `step` pixels, up to and beyond the last pixel); `None` where `f` is undefined.
+    pub fn new(
+        width: u32,
+        height: u32,
+        step: u32,
+        mut f: impl FnMut(f64, f64) -> Option<[f64; 2]>,
+    ) -> Self {
+        let step = step.max(1);
+        let (cols, rows) = (width.div_ceil(step) + 1, height.div_ceil(step) + 1);
+        let mut nodes = Vec::with_capacity(cols as usize * rows as usize);
+        for j in 0..rows {
+            for i in 0..cols {
+                nodes.push(f(f64::from(i * step), f64::from(j * step)));
+            }
+        }
+        Self {
+            step: f64::from(step),
+            cols: cols as usize,
+            nodes,
+        }
+    }
+
+    /// Whether `f` was defined at every node, so [`GridMap::at`] is defined everywhere.
+    pub fn complete(&self) -> bool {
+        self.nodes.iter().all(Option::is_some)
+    }
+
+    /// The map at continuous pixel coordinates (`u`, `v`) inside the image; `None` where a
+    /// corner of its grid cell is undefined.
+    pub fn at(&self, u: f64, v: f64) -> Option<[f64; 2]> {
+        let rows = self.nodes.len() / self.cols;
+        let (gu, gv) = (u / self.step, v / self.step);
+        let i = (gu.max(0.0) as usize).min(self.cols - 2);
+        let j = (gv.max(0.0) as usize).min(rows - 2);
+        let (fu, fv) = (gu - i as f64, gv - j as f64);
+        let at = |a: usize, b: usize| self.nodes[b * self.cols + a];
+        let (p00, p10, p01, p11) = (at(i, j)?, at(i + 1, j)?, at(i, j + 1)?, at(i + 1, j + 1)?);
+        let blend = |c: usize| {
+            (1.0 - fv) * ((1.0 - fu) * p00[c] + fu * p10[c])
+                + fv * ((1.0 - fu) * p01[c] + fu * p11[c])
+        };
+        Some([blend(0), blend(1)])
+    }
+}

@@ -271,3 +271,31 @@ fn east_north_inverts() {
         );
     }
 }
+
+#[test]
+fn a_grid_map_is_exact_on_an_affine_map_and_undefined_where_a_corner_is() {
+    // An affine map is bilinear, so the grid reproduces it anywhere, also in the partial last
+    // cell (100 px at a step of 16) and at the far edge.
+    let f = |u: f64, v: f64| [3.0 + 0.5 * u - 0.25 * v, -7.0 + 0.125 * u + 2.0 * v];
+    let m = GridMap::new(100, 40, 16, |u, v| Some(f(u, v)));
+    assert!(m.complete());
+    for (u, v) in [
+        (0.5, 0.5),
+        (17.3, 9.9),
+        (99.5, 39.5),
+        (100.0, 40.0),
+        (63.0, 31.0),
+    ] {
+        let (got, want) = (m.at(u, v).unwrap(), f(u, v));
+        assert!(
+            (got[0] - want[0]).abs() < 1e-9 && (got[1] - want[1]).abs() < 1e-9,
+            "({u}, {v}): {got:?} vs {want:?}"
+        );
+    }
+    // A map undefined right of u = 40: the cells touching it are undefined, the others not.
+    let m = GridMap::new(100, 40, 16, |u, v| (u < 40.0).then(|| f(u, v)));
+    assert!(!m.complete());
+    assert!(m.at(10.0, 10.0).is_some());
+    assert!(m.at(40.0, 10.0).is_none());
+    assert!(m.at(90.0, 30.0).is_none());
+}

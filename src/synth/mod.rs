@@ -419,12 +419,9 @@ pub fn generate_files(cfg: &SynthConfig) -> Result<(Synthesized, Files), SynthEr
         let sheet = crate::sheet::contact_sheet(&thumbs, 200, 8);
         save_jpeg(out, &sheet, "contact.jpg", 85)?;
     }
-    if cfg.xyz {
-        let src = write_xyz(&ortho, &world, cfg, origin, out)?;
-        let cands = crate::scene::xyz::candidates(&src).map_err(|e| SynthError::Config {
-            field: "xyz",
-            problem: e.to_string(),
-        })?;
+    // A variant of the scene over another gallery of the same world, its true tile the
+    // candidate nearest the clip's look point.
+    let variant = |suffix: &str, gallery: Gallery, cands: &[crate::scene::Footprint]| {
         let near: Vec<(String, f64, f64)> = cands
             .iter()
             .map(|c| {
@@ -432,15 +429,23 @@ pub fn generate_files(cfg: &SynthConfig) -> Result<(Synthesized, Files), SynthEr
                 (c.id.clone(), e, n)
             })
             .collect();
-        let xyz_scene = Scene {
-            name: format!("{name}-xyz"),
-            gallery: Gallery::Xyz(src),
+        Scene {
+            name: format!("{name}-{suffix}"),
+            gallery,
             ground_truth: Some(GroundTruth {
                 tile_id: nearest(&near),
                 frames: truth.clone(),
             }),
             ..scene.clone()
-        };
+        }
+    };
+    if cfg.xyz {
+        let src = write_xyz(&ortho, &world, cfg, origin, out)?;
+        let cands = crate::scene::xyz::candidates(&src).map_err(|e| SynthError::Config {
+            field: "xyz",
+            problem: e.to_string(),
+        })?;
+        let xyz_scene = variant("xyz", Gallery::Xyz(src), &cands);
         write(out, "scene-xyz.json", xyz_scene.to_json().into_bytes());
         lap("XYZ pyramid", &mut t);
     }
@@ -454,23 +459,8 @@ pub fn generate_files(cfg: &SynthConfig) -> Result<(Synthesized, Files), SynthEr
                 field: "geotiff",
                 problem,
             })?;
-        let near: Vec<(String, f64, f64)> = cands
-            .iter()
-            .map(|c| {
-                let (e, n) = geo::east_north(origin, c.center);
-                (c.id.clone(), e, n)
-            })
-            .collect();
         write(out, &src.url, bytes);
-        let geotiff_scene = Scene {
-            name: format!("{name}-geotiff"),
-            gallery: Gallery::Geotiff(src),
-            ground_truth: Some(GroundTruth {
-                tile_id: nearest(&near),
-                frames: truth,
-            }),
-            ..scene.clone()
-        };
+        let geotiff_scene = variant("geotiff", Gallery::Geotiff(src), &cands);
         write(
             out,
             "scene-geotiff.json",

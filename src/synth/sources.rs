@@ -31,38 +31,27 @@ pub(super) fn write_geotiff(
     let mpp = cfg.tile_mpp;
     let width = ((max(|u| u.easting) - e0) / mpp).ceil() as u32;
     let height = ((n1 - min(|u| u.northing)) / mpp).ceil() as u32;
-    // The world position of a pixel corner, exact every STEP pixels and bilinear between.
-    const STEP: u32 = 64;
-    let world_at = |x: u32, y: u32| -> Result<(f64, f64), SynthError> {
+    // The world position of each pixel, through the UTM grid every 64 pixels.
+    let world_at = geo::GridMap::new(width, height, 64, |x, y| {
         let u = geo::Utm {
             zone,
-            easting: e0 + f64::from(x) * mpp,
-            northing: n1 - f64::from(y) * mpp,
+            easting: e0 + x * mpp,
+            northing: n1 - y * mpp,
         };
-        Ok(geo::east_north(origin, geo::from_utm(u).map_err(cfg_err)?))
-    };
-    let nodes = |len: u32| len.div_ceil(STEP) + 1;
-    let mut grid = Vec::new();
-    for j in 0..nodes(height) {
-        for i in 0..nodes(width) {
-            grid.push(world_at(i * STEP, j * STEP)?);
-        }
+        let (e, n) = geo::east_north(origin, geo::from_utm(u).ok()?);
+        Some([e, n])
+    });
+    if !world_at.complete() {
+        return Err(SynthError::Config {
+            field: "lat/lon",
+            problem: "the orthophoto's UTM grid leaves its zone".into(),
+        });
     }
     let img = RgbImage::from_fn(width, height, |x, y| {
-        let (i, j) = ((x / STEP) as usize, (y / STEP) as usize);
-        let at = |a: usize, b: usize| grid[b * nodes(width) as usize + a];
-        let (u, v) = (
-            (f64::from(x % STEP) + 0.5) / f64::from(STEP),
-            (f64::from(y % STEP) + 0.5) / f64::from(STEP),
-        );
-        let (c00, c10, c01, c11) = (at(i, j), at(i + 1, j), at(i, j + 1), at(i + 1, j + 1));
-        let l = |k: fn((f64, f64)) -> f64| {
-            k(c00) * (1.0 - u) * (1.0 - v)
-                + k(c10) * u * (1.0 - v)
-                + k(c01) * (1.0 - u) * v
-                + k(c11) * u * v
-        };
-        image::Rgb(ortho_px(ortho, w, l(|c| c.0), l(|c| c.1), mpp))
+        let [e, n] = world_at
+            .at(f64::from(x) + 0.5, f64::from(y) + 0.5)
+            .unwrap_or_default();
+        image::Rgb(ortho_px(ortho, w, e, n, mpp))
     });
     let georef = crate::scene::geotiff::Georef {
         crs: crate::scene::geotiff::Crs::Utm(zone),
@@ -110,31 +99,23 @@ pub(super) fn write_xyz(
         let (tx1, ty1) = geo::tile_of(se, z).map_err(cfg_err)?;
         for tx in tx0..=tx1 {
             for ty in ty0..=ty1 {
-                // World positions of the tile's corners; the map is smooth, so interpolate.
-                let corner = |a: f64, b: f64| -> Result<(f64, f64), SynthError> {
-                    let p = geo::from_global_px(
-                        f64::from(tx) * 256.0 + a,
-                        f64::from(ty) * 256.0 + b,
-                        z,
-                    )
-                    .map_err(cfg_err)?;
-                    Ok(geo::east_north(origin, p))
-                };
-                let (c00, c10, c01, c11) = (
-                    corner(0.0, 0.0)?,
-                    corner(256.0, 0.0)?,
-                    corner(0.0, 256.0)?,
-                    corner(256.0, 256.0)?,
-                );
+                // World positions of the tile's pixels, from its corners.
+                let world_at = geo::GridMap::new(256, 256, 256, |a, b| {
+                    let (x, y) = (f64::from(tx) * 256.0 + a, f64::from(ty) * 256.0 + b);
+                    let (e, n) = geo::east_north(origin, geo::from_global_px(x, y, z).ok()?);
+                    Some([e, n])
+                });
+                if !world_at.complete() {
+                    return Err(SynthError::Config {
+                        field: "lat/lon",
+                        problem: format!("tile {z}/{tx}/{ty} is outside Web Mercator"),
+                    });
+                }
                 let img = RgbImage::from_fn(256, 256, |a, b| {
-                    let (u, v) = ((f64::from(a) + 0.5) / 256.0, (f64::from(b) + 0.5) / 256.0);
-                    let l = |k: fn((f64, f64)) -> f64| {
-                        k(c00) * (1.0 - u) * (1.0 - v)
-                            + k(c10) * u * (1.0 - v)
-                            + k(c01) * (1.0 - u) * v
-                            + k(c11) * u * v
-                    };
-                    image::Rgb(ortho_px(ortho, w, l(|c| c.0), l(|c| c.1), cfg.tile_mpp))
+                    let [e, n] = world_at
+                        .at(f64::from(a) + 0.5, f64::from(b) + 0.5)
+                        .unwrap_or_default();
+                    image::Rgb(ortho_px(ortho, w, e, n, cfg.tile_mpp))
                 });
                 save_jpeg(out, &img, &format!("xyz/{z}/{tx}/{ty}.jpg"), 85)?;
             }

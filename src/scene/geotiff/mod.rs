@@ -29,10 +29,14 @@ pub use write::write;
 pub const MAX_PIXELS: u64 = 64_000_000;
 
 const TAG_GDAL_METADATA: u16 = 42112;
+/// GeoKey ids and values (GeoTIFF 1.0, section 6.3), for the reader and the writer.
 const KEY_MODEL_TYPE: u16 = 1024;
 const KEY_RASTER_TYPE: u16 = 1025;
 const KEY_GEOGRAPHIC_TYPE: u16 = 2048;
 const KEY_PROJECTED_CS_TYPE: u16 = 3072;
+const MODEL_PROJECTED: u16 = 1;
+const MODEL_GEOGRAPHIC: u16 = 2;
+const RASTER_PIXEL_IS_AREA: u16 = 1;
 const RASTER_PIXEL_IS_POINT: u16 = 2;
 const USER_DEFINED: u16 = 32767;
 
@@ -401,29 +405,16 @@ pub fn resample_north_up(o: &Ortho, center: LatLon, mpp: f64, side: u32) -> (Vec
     let mut rgb = vec![0u8; n * 3];
     let mut valid = vec![false; n];
     let half = f64::from(side) / 2.0;
-    let nodes = side.div_ceil(MAP_STEP) as usize + 1;
-    let source = |u: f64, v: f64| {
+    let map = geo::GridMap::new(side, side, MAP_STEP, |u, v| {
         let p = geo::from_east_north(center, (u - half) * mpp, -(v - half) * mpp);
         o.georef
             .from_latlon(p)
             .ok()
             .map(|xy| o.georef.map_to_pixel(xy))
-    };
-    let grid: Vec<Option<[f64; 2]>> = (0..nodes * nodes)
-        .map(|k| {
-            let step = f64::from(MAP_STEP);
-            source((k % nodes) as f64 * step, (k / nodes) as f64 * step)
-        })
-        .collect();
+    });
     for j in 0..side {
         for i in 0..side {
-            let (u, v) = (f64::from(i) + 0.5, f64::from(j) + 0.5);
-            let Some(px) = interpolate(
-                &grid,
-                nodes,
-                u / f64::from(MAP_STEP),
-                v / f64::from(MAP_STEP),
-            ) else {
+            let Some(px) = map.at(f64::from(i) + 0.5, f64::from(j) + 0.5) else {
                 continue;
             };
             if let Some(c) = bilinear(o, px) {
@@ -434,19 +425,6 @@ pub fn resample_north_up(o: &Ortho, center: LatLon, mpp: f64, side: u32) -> (Vec
         }
     }
     (rgb, valid)
-}
-
-/// The bilinear blend of a `nodes`×`nodes` grid of points at grid coordinates (`gu`, `gv`);
-/// `None` where a corner could not be mapped.
-fn interpolate(grid: &[Option<[f64; 2]>], nodes: usize, gu: f64, gv: f64) -> Option<[f64; 2]> {
-    let (i, j) = ((gu as usize).min(nodes - 2), (gv as usize).min(nodes - 2));
-    let (fu, fv) = (gu - i as f64, gv - j as f64);
-    let at = |a: usize, b: usize| grid[b * nodes + a];
-    let (p00, p10, p01, p11) = (at(i, j)?, at(i + 1, j)?, at(i, j + 1)?, at(i + 1, j + 1)?);
-    let blend = |c: usize| {
-        (1.0 - fv) * ((1.0 - fu) * p00[c] + fu * p10[c]) + fv * ((1.0 - fu) * p01[c] + fu * p11[c])
-    };
-    Some([blend(0), blend(1)])
 }
 
 /// Bilinear sample at continuous pixel coordinates; None outside the image or if a tap with

@@ -2,20 +2,14 @@
 //! [`read`](super::read): for synthetic galleries and tests, so that the reader sees the tags
 //! GDAL writes (ModelPixelScale, ModelTiepoint, a GeoKey directory naming the EPSG code).
 
-use super::{Crs, Georef};
+use super::{
+    Crs, Georef, KEY_GEOGRAPHIC_TYPE, KEY_MODEL_TYPE, KEY_PROJECTED_CS_TYPE, KEY_RASTER_TYPE,
+    MODEL_GEOGRAPHIC, MODEL_PROJECTED, RASTER_PIXEL_IS_AREA,
+};
 use image::RgbImage;
 use std::io::Cursor;
 use tiff::encoder::{Compression, DeflateLevel, TiffEncoder, colortype};
 use tiff::tags::{Predictor, Tag};
-
-/// GeoKey ids and values (GeoTIFF 1.0, section 6.3).
-const KEY_MODEL_TYPE: u16 = 1024;
-const KEY_RASTER_TYPE: u16 = 1025;
-const KEY_GEOGRAPHIC_TYPE: u16 = 2048;
-const KEY_PROJECTED_CS_TYPE: u16 = 3072;
-const MODEL_PROJECTED: u16 = 1;
-const MODEL_GEOGRAPHIC: u16 = 2;
-const RASTER_PIXEL_IS_AREA: u16 = 1;
 
 /// The GeoTIFF of `img` georeferenced by `g`.
 pub fn write(img: &RgbImage, g: &Georef) -> Result<Vec<u8>, String> {
