@@ -8,6 +8,8 @@ t_all=$SECONDS
 export UAVLOC_REQUIRE_MODELS=1
 step "cargo fmt --check" cargo fmt --check
 step "cargo clippy (native, warnings are errors)" cargo clippy --all-targets -- -D warnings
+step "cargo clippy (wasm32, warnings are errors)" \
+  cargo clippy --target wasm32-unknown-unknown --lib --tests -- -D warnings
 step "cargo test (native)" cargo test
 export WASM_BINDGEN_TEST_TIMEOUT=${WASM_BINDGEN_TEST_TIMEOUT:-600}
 step "wasm-pack test --headless --chrome --release (browser)" \

@@ -4,9 +4,12 @@
 //! ([`absolute`]).
 
 pub mod absolute;
+mod aligner;
 pub mod bev;
 pub mod confirm;
+mod court;
 pub mod evidence;
+mod geometry;
 pub mod ground;
 pub mod matcher;
 pub mod mosaic;
@@ -17,9 +20,12 @@ pub mod vggt;
 use crate::metrics::median;
 use crate::reconstruct::{Point, Reconstruction};
 use absolute::{AbsolutePose, Similarity2, TileGeo, locate};
+use aligner::*;
 use bev::{Bev, BevFrame, rasterise};
 use confirm::Check;
+use court::*;
 pub use evidence::{CandidateEvidence, Evidence};
+use geometry::*;
 use image::RgbImage;
 use matcher::{Alignment, RIVAL_SHARE, Raster};
 use nalgebra::Vector3;
@@ -308,55 +314,12 @@ pub fn localize(
     };
     let reg = rec.registered();
     let frame = first.frame;
-    let side = frame.width;
-
-    // Retrieval under each altitude hypothesis (metres per local unit = altitude / height).
     cancel(progress("retrieval", 0.25))?;
-    let raster = raster_of(&first);
-    let centre = [f64::from(side) / 2.0; 2];
-    let tile_m = tiles[0].geo.meters_per_pixel * f64::from(tiles[0].geo.width);
-    let queries: Vec<(f64, Vec<Vec<f32>>)> = crate::par::map(o.altitudes_m.len(), |k| {
-        let m = o.altitudes_m[k] / h;
-        (
-            m,
-            matcher::query_descriptors(&raster, centre, tile_m / (cell * m)),
-        )
-    });
-    // Per tile and altitude hypothesis: the similarity and the scale it implies.
-    let per_altitude: Vec<Vec<(f32, f64)>> = crate::par::map(descriptors.len(), |i| {
-        queries
-            .iter()
-            .map(|(m, q)| {
-                let (s, idx) = matcher::descriptor::best_match(q, &descriptors[i]);
-                (
-                    s,
-                    m / matcher::descriptor::SCALES[idx / matcher::descriptor::ROTATIONS],
-                )
-            })
-            .collect()
-    });
-    // Per tile: the best over every hypothesis.
-    let mut best: Vec<(f32, f64)> = per_altitude
-        .iter()
-        .map(|v| {
-            v.iter()
-                .copied()
-                .fold((-1.0, 0.0), |b, x| if x.0 > b.0 { x } else { b })
-        })
-        .collect();
-    if let Some(ev) = evidence {
-        if ev.retrieval.len() != tiles.len() {
-            return Err(format!(
-                "engine evidence: {} retrieval similarities for {} tiles",
-                ev.retrieval.len(),
-                tiles.len()
-            ));
-        }
-        // The engine's similarity ranks; the BEV's retrieval still suggests the scale.
-        for (b, &s) in best.iter_mut().zip(&ev.retrieval) {
-            b.0 = s;
-        }
-    }
+    let Retrieved {
+        queries,
+        per_altitude,
+        mut best,
+    } = retrieve(&first, h, cell, tiles, descriptors, o, evidence)?;
     lap("retrieval", &mut t0);
 
     // The points of the first and of the second half of the clip, for the confirmation.
@@ -429,67 +392,18 @@ pub fn localize(
             },
             &mut t0,
         );
-        let top: Vec<usize> = cands.iter().map(|c| c.0.tile).collect();
-        let valid: Vec<f64> = cands
-            .iter()
-            .map(|c| c.0.alignment.map_or(0.0, |a| a.valid_overlap_px as f64))
-            .collect();
-        let dist: Vec<f64> = cands
-            .iter()
-            .map(|(c, f)| {
-                let g = &tiles[c.tile].geo;
-                c.alignment.map_or(f64::from(g.width), |a| {
-                    let p = sim(&a).apply([f64::from(f.width) / 2.0, f64::from(f.height) / 2.0]);
-                    (p[0] - f64::from(g.width) / 2.0).hypot(p[1] - f64::from(g.height) / 2.0)
-                })
-            })
-            .collect();
-        let peaks: Vec<f64> = cands
-            .iter()
-            .map(|c| c.0.alignment.map_or(-1.0, |a| f64::from(a.peak)))
-            .collect();
-        let margins: Vec<f64> = cands
-            .iter()
-            .map(|c| c.0.alignment.map_or(0.0, |a| f64::from(a.margin)))
-            .collect();
-        // In the first round an engine's own terms validate, where it gave them for every
-        // candidate.
-        let terms = evidence
-            .filter(|_| round == 0)
-            .and_then(|ev| ev.terms(&top));
-        let (geo, feat) = match &terms {
-            Some(t) => (
-                validate::geometric(
-                    &t.iter().map(|c| c.valid).collect::<Vec<_>>(),
-                    &t.iter().map(|c| c.distance).collect::<Vec<_>>(),
-                ),
-                validate::feature(&t.iter().map(|c| c.similarity).collect::<Vec<_>>()),
-            ),
-            None => (
-                validate::geometric(&valid, &dist),
-                validate::feature(&peaks),
-            ),
-        };
-        // Candidates that put the BEV in one place are one answer: their softmax mass is pooled.
-        let g0 = tiles[cands.first().map_or(0, |c| c.0.tile)].geo;
-        let placed: Vec<validate::Placement> = cands
-            .iter()
-            .map(|(c, f)| placement(c, f, tiles, g0.center))
-            .collect();
-        let feat = validate::pooled(&feat, &placed, agreement_tol_m(&g0));
-        for (k, (c, _)) in cands.iter_mut().enumerate() {
-            c.geometric = geo[k];
-            c.feature = feat[k];
-            c.score = match o.validation {
-                Validation::None => f64::from(c.retrieval),
-                Validation::Geometric => geo[k],
-                Validation::Feature => feat[k],
-                Validation::Both => geo[k] + feat[k],
-            };
-        }
-        let chosen = (0..cands.len())
-            .filter(|&k| cands[k].0.alignment.is_some())
-            .max_by(|&a, &b| cands[a].0.score.total_cmp(&cands[b].0.score));
+        let Scored {
+            chosen,
+            peaks,
+            margins,
+            placed,
+            origin: g0,
+        } = score(
+            &mut cands,
+            tiles,
+            evidence.filter(|_| round == 0),
+            o.validation,
+        );
         lap("validation", &mut t0);
         // The round's answer (which a refinement starts from) is its best-confirmed place.
         let confirmed = chosen.map(|ci| {
@@ -551,6 +465,8 @@ pub fn localize(
         } else {
             previous.insert(this).clone()
         };
+        let warning = (confirmed.confidence < 0.3 && !confirmed.overruled)
+            .then(|| low_confidence(&confirmed, &cands, tiles));
         let confirm::Confirmed {
             chosen: ci,
             agreement,
@@ -558,7 +474,7 @@ pub fn localize(
             margin,
             rival,
             confidence,
-            overruled,
+            overruled: _,
             mosaic_lead,
         } = confirmed;
         if !last {
@@ -598,24 +514,7 @@ pub fn localize(
             let (e, n) = g.east_north(a.apply([x, y]));
             crate::geo::from_east_north(g.center, e, n)
         });
-        if confidence < 0.3 && !overruled {
-            let agreed = agreement.map_or("no other tile covers that place".into(), |a| {
-                format!(
-                    "{:.0} % of the other tiles covering that place agree",
-                    100.0 * a
-                )
-            });
-            let runner = rival.map_or(String::new(), |(k, r)| {
-                format!(
-                    "; the place tile {} gives is confirmed at {r:.2}",
-                    tiles[cands[k].0.tile].id
-                )
-            });
-            warnings.push(format!(
-                "low confidence {confidence:.2}: the chosen place (tile {}) correlates at {peak:.2} at best and leads the best other placement in its tile by {margin:.2}, and {agreed}{runner}; the site may not be in the gallery",
-                tiles[c.tile].id,
-            ));
-        }
+        warnings.extend(warning);
         let bev = rasterise(&points, f);
         let bev_to_tile = Some(a);
         let chosen_k = Some(ci);
@@ -642,796 +541,195 @@ pub fn localize(
     }
 }
 
+/// Retrieval under each altitude hypothesis (metres per local unit = altitude / height).
+struct Retrieved {
+    /// Per hypothesis: metres per local unit and the BEV's query descriptors.
+    queries: Vec<(f64, Vec<Vec<f32>>)>,
+    /// Per tile and hypothesis: the similarity and the scale it implies.
+    per_altitude: Vec<Vec<(f32, f64)>>,
+    /// Per tile: the best over every hypothesis (its similarity the engine's, when it ranks).
+    best: Vec<(f32, f64)>,
+}
+
+fn retrieve(
+    first: &Bev,
+    h: f64,
+    cell: f64,
+    tiles: &[GalleryTile],
+    descriptors: &[Vec<f32>],
+    o: &LocalizeOptions,
+    evidence: Option<&Evidence>,
+) -> Result<Retrieved, String> {
+    let side = first.frame.width;
+    let raster = raster_of(first);
+    let centre = [f64::from(side) / 2.0; 2];
+    let tile_m = tiles[0].geo.meters_per_pixel * f64::from(tiles[0].geo.width);
+    let queries: Vec<(f64, Vec<Vec<f32>>)> = crate::par::map(o.altitudes_m.len(), |k| {
+        let m = o.altitudes_m[k] / h;
+        (
+            m,
+            matcher::query_descriptors(&raster, centre, tile_m / (cell * m)),
+        )
+    });
+    // Per tile and altitude hypothesis: the similarity and the scale it implies.
+    let per_altitude: Vec<Vec<(f32, f64)>> = crate::par::map(descriptors.len(), |i| {
+        queries
+            .iter()
+            .map(|(m, q)| {
+                let (s, idx) = matcher::descriptor::best_match(q, &descriptors[i]);
+                (
+                    s,
+                    m / matcher::descriptor::SCALES[idx / matcher::descriptor::ROTATIONS],
+                )
+            })
+            .collect()
+    });
+    // Per tile: the best over every hypothesis.
+    let mut best: Vec<(f32, f64)> = per_altitude
+        .iter()
+        .map(|v| {
+            v.iter()
+                .copied()
+                .fold((-1.0, 0.0), |b, x| if x.0 > b.0 { x } else { b })
+        })
+        .collect();
+    if let Some(ev) = evidence {
+        if ev.retrieval.len() != tiles.len() {
+            return Err(format!(
+                "engine evidence: {} retrieval similarities for {} tiles",
+                ev.retrieval.len(),
+                tiles.len()
+            ));
+        }
+        // The engine's similarity ranks; the BEV's retrieval still suggests the scale.
+        for (b, &s) in best.iter_mut().zip(&ev.retrieval) {
+            b.0 = s;
+        }
+    }
+    Ok(Retrieved {
+        queries,
+        per_altitude,
+        best,
+    })
+}
+
+/// A round's validated candidates as the confirmation reads them.
+struct Scored {
+    /// The validation's choice: the aligned candidate of the best score.
+    chosen: Option<usize>,
+    peaks: Vec<f64>,
+    margins: Vec<f64>,
+    /// Where each candidate puts the BEV, in metres around `origin`'s centre.
+    placed: Vec<validate::Placement>,
+    origin: TileGeo,
+}
+
+/// The validation: each candidate's geometric and feature scores (an engine's own terms when it
+/// gives them, as in the first round) and its score under `validation`.
+fn score(
+    cands: &mut [(Candidate, BevFrame)],
+    tiles: &[GalleryTile],
+    evidence: Option<&Evidence>,
+    validation: Validation,
+) -> Scored {
+    let top: Vec<usize> = cands.iter().map(|c| c.0.tile).collect();
+    let valid: Vec<f64> = cands
+        .iter()
+        .map(|c| c.0.alignment.map_or(0.0, |a| a.valid_overlap_px as f64))
+        .collect();
+    let dist: Vec<f64> = cands
+        .iter()
+        .map(|(c, f)| {
+            let g = &tiles[c.tile].geo;
+            c.alignment.map_or(f64::from(g.width), |a| {
+                let p = sim(&a).apply([f64::from(f.width) / 2.0, f64::from(f.height) / 2.0]);
+                (p[0] - f64::from(g.width) / 2.0).hypot(p[1] - f64::from(g.height) / 2.0)
+            })
+        })
+        .collect();
+    let peaks: Vec<f64> = cands
+        .iter()
+        .map(|c| c.0.alignment.map_or(-1.0, |a| f64::from(a.peak)))
+        .collect();
+    let margins: Vec<f64> = cands
+        .iter()
+        .map(|c| c.0.alignment.map_or(0.0, |a| f64::from(a.margin)))
+        .collect();
+    // An engine's own terms validate, where it gave them for every candidate.
+    let terms = evidence.and_then(|ev| ev.terms(&top));
+    let (geo, feat) = match &terms {
+        Some(t) => (
+            validate::geometric(
+                &t.iter().map(|c| c.valid).collect::<Vec<_>>(),
+                &t.iter().map(|c| c.distance).collect::<Vec<_>>(),
+            ),
+            validate::feature(&t.iter().map(|c| c.similarity).collect::<Vec<_>>()),
+        ),
+        None => (
+            validate::geometric(&valid, &dist),
+            validate::feature(&peaks),
+        ),
+    };
+    // Candidates that put the BEV in one place are one answer: their softmax mass is pooled.
+    let g0 = tiles[cands.first().map_or(0, |c| c.0.tile)].geo;
+    let placed: Vec<validate::Placement> = cands
+        .iter()
+        .map(|(c, f)| placement(c, f, tiles, g0.center))
+        .collect();
+    let feat = validate::pooled(&feat, &placed, agreement_tol_m(&g0));
+    for (k, (c, _)) in cands.iter_mut().enumerate() {
+        c.geometric = geo[k];
+        c.feature = feat[k];
+        c.score = match validation {
+            Validation::None => f64::from(c.retrieval),
+            Validation::Geometric => geo[k],
+            Validation::Feature => feat[k],
+            Validation::Both => geo[k] + feat[k],
+        };
+    }
+    let chosen = (0..cands.len())
+        .filter(|&k| cands[k].0.alignment.is_some())
+        .max_by(|&a, &b| cands[a].0.score.total_cmp(&cands[b].0.score));
+    Scored {
+        chosen,
+        peaks,
+        margins,
+        placed,
+        origin: g0,
+    }
+}
+
+/// The warning of an answer the confidence flags: what it rests on, and the runner-up.
+fn low_confidence(
+    c: &confirm::Confirmed,
+    cands: &[(Candidate, BevFrame)],
+    tiles: &[GalleryTile],
+) -> String {
+    let agreed = c
+        .agreement
+        .map_or("no other tile covers that place".into(), |a| {
+            format!(
+                "{:.0} % of the other tiles covering that place agree",
+                100.0 * a
+            )
+        });
+    let runner = c.rival.map_or(String::new(), |(k, r)| {
+        format!(
+            "; the place tile {} gives is confirmed at {r:.2}",
+            tiles[cands[k].0.tile].id
+        )
+    });
+    format!(
+        "low confidence {:.2}: the chosen place (tile {}) correlates at {:.2} at best and leads the best other placement in its tile by {:.2}, and {agreed}{runner}; the site may not be in the gallery",
+        c.confidence, tiles[cands[c.chosen].0.tile].id, c.peak, c.margin,
+    )
+}
+
 /// One round's validated candidates and its confirmed answer.
 #[derive(Clone)]
 struct Round {
     cands: Vec<(Candidate, BevFrame)>,
     confirmed: confirm::Confirmed,
-}
-
-/// The mean of the registered cameras' optical-axis intersections with the ground plane.
-fn look_point(rec: &Reconstruction, plane: &ground::Plane) -> Option<Vector3<f64>> {
-    let hits: Vec<Vector3<f64>> = rec
-        .frames
-        .iter()
-        .filter_map(|f| {
-            let p = f.camera_to_world?;
-            let d = p.r.column(2).into_owned();
-            let down = -plane.normal.dot(&d);
-            (down > 1e-3).then(|| p.t + d * (plane.height(&p.t) / down))
-        })
-        .collect();
-    (!hits.is_empty()).then(|| hits.iter().sum::<Vector3<f64>>() / hits.len() as f64)
-}
-
-/// Up to `n` tiles not in `taken` whose footprint holds `point` (metres east/north of `origin`)
-/// with a 10 % margin, nearest first.
-fn covering(
-    tiles: &[GalleryTile],
-    origin: crate::geo::LatLon,
-    point: [f64; 2],
-    taken: &[usize],
-    n: usize,
-) -> Vec<usize> {
-    let mut hits: Vec<(f64, usize)> = tiles
-        .iter()
-        .enumerate()
-        .filter(|(i, _)| !taken.contains(i))
-        .filter_map(|(i, t)| {
-            let (e, no) = crate::geo::east_north(origin, t.geo.center);
-            let hw = 0.4 * f64::from(t.geo.width) * t.geo.meters_per_pixel;
-            let hh = 0.4 * f64::from(t.geo.height) * t.geo.meters_per_pixel;
-            let (dx, dy) = (point[0] - e, point[1] - no);
-            (dx.abs() <= hw && dy.abs() <= hh).then_some((dx.hypot(dy), i))
-        })
-        .collect();
-    hits.sort_by(|a, b| a.0.total_cmp(&b.0));
-    hits.into_iter().take(n).map(|h| h.1).collect()
-}
-
-/// Where a candidate puts the BEV centre, in metres east/north of `origin` (NaN when it could
-/// not be aligned: a verdict against), with its tile's footprint.
-fn placement(
-    c: &Candidate,
-    f: &BevFrame,
-    tiles: &[GalleryTile],
-    origin: crate::geo::LatLon,
-) -> validate::Placement {
-    let g = &tiles[c.tile].geo;
-    let at = |px: [f64; 2]| {
-        let (e, n) = g.east_north(px);
-        crate::geo::east_north(origin, crate::geo::from_east_north(g.center, e, n))
-    };
-    let (w, top) = at([0.0, 0.0]);
-    let (east, bottom) = at([f64::from(g.width), f64::from(g.height)]);
-    let (centre, theta) = c.alignment.map_or(([f64::NAN; 2], f64::NAN), |a| {
-        let (e, n) = at(sim(&a).apply([f64::from(f.width) / 2.0, f64::from(f.height) / 2.0]));
-        ([e, n], a.theta)
-    });
-    validate::Placement {
-        east_north: centre,
-        theta,
-        footprint: [w, bottom, east, top],
-    }
-}
-
-/// Tile pixels per BEV pixel for alignment: the BEV's own density-limited resolution (metres
-/// per cell) over the tile's, at least 1.
-fn shrink(bev_cell_m: f64, tile_mpp: f64) -> u32 {
-    (bev_cell_m / tile_mpp).round().clamp(1.0, 8.0) as u32
-}
-
-/// Tile side (pixels) below which the matcher is not asked to work.
-const ALIGN_SIDE: u32 = 256;
-
-/// A raster resized to `side`×`side`: colours bilinearly, the mask by nearest neighbour.
-fn upsample(r: &Raster, side: u32) -> Raster {
-    let (w, h) = r.rgb.dimensions();
-    if (w, h) == (side, side) {
-        return r.clone();
-    }
-    let rgb = image::imageops::resize(&r.rgb, side, side, image::imageops::FilterType::Triangle);
-    let mask = (0..side * side)
-        .map(|k| {
-            let x = ((k % side) as u64 * u64::from(w) / u64::from(side)) as usize;
-            let y = ((k / side) as u64 * u64::from(h) / u64::from(side)) as usize;
-            r.mask[y * w as usize + x]
-        })
-        .collect();
-    Raster { rgb, mask }
-}
-
-/// The BEV's colours and mask as the matcher's input.
-fn raster_of(b: &Bev) -> Raster {
-    Raster {
-        rgb: b.rgb.clone(),
-        mask: b.mask.clone(),
-    }
-}
-
-fn cancel(go_on: bool) -> Result<(), String> {
-    if go_on {
-        Ok(())
-    } else {
-        Err("cancelled".into())
-    }
-}
-
-fn sim(a: &Alignment) -> Similarity2 {
-    Similarity2 {
-        theta: a.theta,
-        scale: a.scale,
-        t: a.t,
-    }
-}
-
-/// Half-side of the square around the centroid holding 96 % of the points (local units) and a
-/// cell size giving about two points per seen cell, within `max_px` cells a side.
-fn footprint(frame: &BevFrame, pts: &[Vector3<f64>], max_px: u32) -> (f64, f64) {
-    let mut r: Vec<f64> = pts
-        .iter()
-        .map(|p| {
-            let ([x, y], _) = frame.to_px(p);
-            x.abs().max(y.abs())
-        })
-        .collect();
-    r.sort_by(f64::total_cmp);
-    let half = r[(r.len() * 96 / 100).min(r.len() - 1)].max(1e-9);
-    let cell = ((2.0 * half).powi(2) / (pts.len() as f64 / 2.0)).sqrt();
-    (half, cell.max(2.0 * half / f64::from(max_px)))
-}
-
-/// The direction in the ground plane that the alignment maps to tile north (image up).
-fn rotate_to_north(f: &BevFrame, a: &Alignment) -> Vector3<f64> {
-    // Tile up is (0, −1) in pixels; R(−θ) takes it back to BEV pixels (−sin θ, −cos θ), and BEV
-    // pixel y points to −north.
-    let (s, c) = a.theta.sin_cos();
-    f.north * c - f.east * s
-}
-
-/// An alignment `a` of a BEV drawn in frame `from` as the similarity from frame `to`'s pixels
-/// into the same tile's (both frames lie on one ground plane, so the composite is one).
-fn carry(a: &Alignment, from: &BevFrame, to: &BevFrame) -> Similarity2 {
-    let map = |px: [f64; 2]| sim(a).apply(from.to_px(&to.from_px(px)).0);
-    let (o, x) = (map([0.0, 0.0]), map([1.0, 0.0]));
-    let d = [x[0] - o[0], x[1] - o[1]];
-    Similarity2 {
-        theta: d[1].atan2(d[0]).rem_euclid(std::f64::consts::TAU),
-        scale: d[0].hypot(d[1]),
-        t: o,
-    }
-}
-
-/// Metres within which two placements of the BEV centre agree: 2 % of a tile side, ≥ 5 m.
-fn agreement_tol_m(g: &TileGeo) -> f64 {
-    (0.02 * f64::from(g.width) * g.meters_per_pixel).max(5.0)
-}
-
-/// Picks each candidate tile's hypothesis from `aligned` (its alignments under the scale
-/// hypotheses tried): the one that the most other candidate tiles agree with (correct
-/// alignments of different tiles put the BEV in one place, wrong ones scatter), then the best
-/// correlation; keeps the `k` best candidates so judged, in retrieval order.
-fn agreeing_hypotheses(
-    aligned: Vec<(Candidate, BevFrame)>,
-    tiles: &[GalleryTile],
-    k: usize,
-) -> Vec<(Candidate, BevFrame)> {
-    let Some(first) = aligned.first().map(|c| c.0.tile) else {
-        return Vec::new();
-    };
-    let mut tried: Vec<Vec<(Candidate, BevFrame)>> = Vec::new();
-    for c in aligned {
-        match tried.iter_mut().find(|t| t[0].0.tile == c.0.tile) {
-            Some(t) => t.push(c),
-            None => tried.push(vec![c]),
-        }
-    }
-    let origin = tiles[first].geo.center;
-    let (mut placed, mut group) = (Vec::new(), Vec::new());
-    for (g, t) in tried.iter().enumerate() {
-        for (c, f) in t {
-            placed.push(placement(c, f, tiles, origin));
-            group.push(g);
-        }
-    }
-    let support = validate::support(&placed, &group, agreement_tol_m(&tiles[first].geo));
-    let key = |s: usize, c: &Candidate| (s, c.alignment.map_or(-1.0, |a| a.peak));
-    let by_key = |a: &((Candidate, BevFrame), usize), b: &((Candidate, BevFrame), usize)| {
-        key(a.1, &a.0.0)
-            .partial_cmp(&key(b.1, &b.0.0))
-            .unwrap_or(std::cmp::Ordering::Equal)
-    };
-    let mut at = 0;
-    let mut picks = Vec::new();
-    for t in tried {
-        let n = t.len();
-        let best = t
-            .into_iter()
-            .zip(support[at..at + n].iter().copied())
-            .max_by(by_key)
-            .expect("a hypothesis per candidate");
-        picks.push(best);
-        at += n;
-    }
-    picks.sort_by(|a, b| by_key(b, a));
-    picks.truncate(k.max(1));
-    picks.sort_by(|a, b| b.0.0.retrieval.total_cmp(&a.0.0.retrieval));
-    picks.into_iter().map(|p| p.0).collect()
-}
-
-/// Tiles of the overall ranking that the first round aligns (under their nearest altitude
-/// hypotheses), and tiles each altitude hypothesis brings by its own retrieval: at most
-/// 7 × 5 + 7 × 3 = 56 alignments (README, "Localization", for the counts tried).
-const RANKED: usize = 7;
-const PER_ALTITUDE: usize = 3;
-/// Altitude hypotheses each ranked tile is aligned under: those nearest its retrieval's scale.
-const ALTITUDES_ALIGNED: usize = 5;
-
-/// The first round's (tile, metres per unit) pairs: each of `ranked` (tile, its best retrieval
-/// scale) under the `ALTITUDES_ALIGNED` altitude hypotheses (`altitude_ms`, metres per unit)
-/// nearest that scale, and each altitude hypothesis's `each` best tiles by its own retrieval;
-/// each pair at the scale that altitude's retrieval implies for that tile, none twice.
-fn first_round_jobs(
-    per_altitude: &[Vec<(f32, f64)>],
-    altitude_ms: &[f64],
-    ranked: &[(usize, f64)],
-    each: usize,
-) -> Vec<(usize, f64)> {
-    let mut pairs: Vec<(usize, usize)> = Vec::new();
-    for &(i, m) in ranked {
-        let mut alts: Vec<usize> = (0..altitude_ms.len()).collect();
-        alts.sort_by(|&a, &b| {
-            (altitude_ms[a] / m)
-                .ln()
-                .abs()
-                .total_cmp(&(altitude_ms[b] / m).ln().abs())
-        });
-        pairs.extend(alts.into_iter().take(ALTITUDES_ALIGNED).map(|a| (i, a)));
-    }
-    for a in 0..altitude_ms.len() {
-        let sims: Vec<f32> = per_altitude.iter().map(|v| v[a].0).collect();
-        for (i, _) in evidence::rank(&sims).into_iter().take(each) {
-            if !pairs.contains(&(i, a)) {
-                pairs.push((i, a));
-            }
-        }
-    }
-    pairs
-        .into_iter()
-        .map(|(i, a)| (i, per_altitude[i][a].1))
-        .collect()
-}
-
-/// Draws the BEV for one candidate under the metres-per-unit hypothesis `m` (at the tile pixels
-/// per BEV cell that the first BEV's `cell` gives, two tile sides across), upsamples it to the
-/// matcher's working resolution and aligns it with the tile shrunk as much; the alignment is
-/// in full tile pixels. An `earlier` alignment of the tile (with the frame of its BEV) starts
-/// the matcher from there as well.
-#[allow(clippy::too_many_arguments)]
-/// Aligns candidates with the configured matcher, keeping the learned features it computed:
-/// a tile's are the same for every altitude hypothesis, a BEV's for every tile.
-struct Aligner<'a> {
-    matcher: Matcher,
-    learned: Option<&'a matcher::learned::Learned>,
-    tiles: Features<(usize, u32)>,
-    bevs: Features<(usize, usize, u64, u32, [u64; 3])>,
-}
-
-type Features<K> = std::sync::Mutex<
-    std::collections::HashMap<K, Option<std::sync::Arc<Vec<crate::xfeat::Features>>>>,
->;
-
-/// The value under `key`, computed (outside the lock) when it is not there yet.
-fn cached<K: std::hash::Hash + Eq + Clone>(
-    map: &Features<K>,
-    key: K,
-    make: impl FnOnce() -> Option<Vec<crate::xfeat::Features>>,
-) -> Option<std::sync::Arc<Vec<crate::xfeat::Features>>> {
-    if let Some(v) = map.lock().expect("not poisoned").get(&key) {
-        return v.clone();
-    }
-    let v = make().map(std::sync::Arc::new);
-    map.lock().expect("not poisoned").insert(key, v.clone());
-    v
-}
-
-impl<'a> Aligner<'a> {
-    fn new(o: &'a LocalizeOptions) -> Self {
-        Self {
-            matcher: o.matcher,
-            learned: o.learned.as_deref(),
-            tiles: Default::default(),
-            bevs: Default::default(),
-        }
-    }
-
-    /// The alignment of a BEV raster `r` (drawn from `points` in `frame`) with tile `i` shrunk
-    /// by `ka` (`small`), with `n` [`matcher::alternatives`] of it.
-    fn align(
-        &self,
-        r: &Raster,
-        small: &RgbImage,
-        hint: Option<Similarity2>,
-        (i, ka, n): (usize, u32, usize),
-        (points, frame): (&[Point], &BevFrame),
-    ) -> Option<(Alignment, Vec<Similarity2>)> {
-        let learned = self
-            .learned
-            .filter(|_| self.matcher != Matcher::Correlation);
-        let Some(l) = learned else {
-            return matcher::align_with_alternatives(r, small, hint, n);
-        };
-        let bev_key = (
-            points.as_ptr() as usize,
-            points.len(),
-            frame.cell.to_bits(),
-            frame.width,
-            [
-                frame.north.x.to_bits(),
-                frame.north.y.to_bits(),
-                frame.north.z.to_bits(),
-            ],
-        );
-        let bev = cached(&self.bevs, bev_key, || l.bev_features(r).ok());
-        let tile = cached(&self.tiles, (i, ka), || {
-            l.features(small).ok().map(|f| vec![f])
-        });
-        let placed = bev
-            .zip(tile)
-            .and_then(|(b, t)| matcher::learned::place(&b, &t[0], LEARNED_SCALES));
-        let found = placed.and_then(|m| {
-            let a = matcher::verify(r, small, m.fit.sim)?;
-            Some(Alignment {
-                inliers: m.fit.inliers.len(),
-                ..a
-            })
-        });
-        match self.matcher {
-            Matcher::Both if found.is_none_or(|a| a.inliers < MIN_INLIERS) => {
-                matcher::align_with_alternatives(r, small, hint, n)
-            }
-            _ => found.map(|a| (a, matcher::alternatives(r, small, sim(&a), n))),
-        }
-    }
-}
-
-/// Tile pixels per BEV pixel the learned matcher accepts (the correlation matcher's range).
-const LEARNED_SCALES: (f64, f64) = (0.75, 1.34);
-/// Matches agreeing on a placement for the combined matcher to take the learned one.
-const MIN_INLIERS: usize = 12;
-
-#[allow(clippy::too_many_arguments)]
-fn align_candidate(
-    aligner: &Aligner,
-    points: &[crate::reconstruct::Point],
-    plane: &ground::Plane,
-    centroid: &Vector3<f64>,
-    towards: &Vector3<f64>,
-    i: usize,
-    tile: &GalleryTile,
-    m: f64,
-    cell: f64,
-    retrieval: f32,
-    fallback: &BevFrame,
-    earlier: Option<(Alignment, BevFrame)>,
-    alternatives: bool,
-) -> (Candidate, BevFrame) {
-    let g = &tile.geo;
-    let mut others = Vec::new();
-    // The points set the BEV's resolution (k tile pixels a cell); the matcher works on a tile
-    // of at least ALIGN_SIDE pixels (ka tile pixels a BEV pixel).
-    let k = shrink(cell * m, g.meters_per_pixel);
-    let ka = k.min((g.width.max(g.height) / ALIGN_SIDE).max(1));
-    let side = (2 * g.width.max(g.height) / k).clamp(32, 1024);
-    let k_cell = f64::from(k) * g.meters_per_pixel / m;
-    let up = (2 * g.width.max(g.height) / ka).clamp(32, 2048);
-    let up_cell = k_cell * f64::from(side) / f64::from(up);
-    let frames = BevFrame::new(plane, centroid, towards, k_cell, side, side)
-        .zip(BevFrame::new(plane, centroid, towards, up_cell, up, up));
-    let (alignment, frame) = match frames {
-        Some((drawn, frame)) => {
-            let r = upsample(&raster_of(&rasterise(points, &drawn)), up);
-            let small = image::imageops::resize(
-                &tile.image,
-                (g.width / ka).max(16),
-                (g.height / ka).max(16),
-                image::imageops::FilterType::Triangle,
-            );
-            let f = f64::from(g.width) / f64::from(small.width());
-            // An earlier alignment, carried into this BEV's pixels and the shrunk tile's.
-            let hint = earlier.map(|(a, from)| {
-                let s = carry(&a, &from, &frame);
-                Similarity2 {
-                    scale: s.scale / f,
-                    t: s.t.map(|v| v / f),
-                    ..s
-                }
-            });
-            let n = if alternatives { ALTERNATIVES } else { 0 };
-            let found = aligner.align(&r, &small, hint, (i, ka, n), (points, &frame));
-            let full = |s: Similarity2| Similarity2 {
-                scale: s.scale * f,
-                t: s.t.map(|v| v * f),
-                ..s
-            };
-            let found = found.map(|(a, alts)| {
-                others = alts.into_iter().map(full).collect();
-                a
-            });
-            let a = found.map(|a| Alignment {
-                scale: a.scale * f,
-                t: a.t.map(|v| v * f),
-                ..a
-            });
-            (a, frame)
-        }
-        None => (
-            None,
-            BevFrame {
-                cell: f64::NAN,
-                ..*fallback
-            },
-        ),
-    };
-    let candidate = Candidate {
-        tile: i,
-        retrieval,
-        alignment,
-        meters_per_unit: alignment.map_or(m, |a| a.scale * g.meters_per_pixel / frame.cell),
-        alternatives: others,
-        geometric: 0.0,
-        feature: 0.0,
-        score: 0.0,
-    };
-    (candidate, frame)
-}
-
-/// Other local maxima of a tile's correlation surface that the mosaic weighs against its best.
-const ALTERNATIVES: usize = 4;
-
-/// The confirmed answer `c`, or the place the mosaic prefers when it is elsewhere ([`arbitrate`]):
-/// that candidate's placement, unconfirmed (confidence 0, with a warning naming both places).
-fn overrule(
-    c: confirm::Confirmed,
-    cands: &mut [(Candidate, BevFrame)],
-    m: &mosaic::Mosaic,
-    points: &[Point],
-    tiles: &[GalleryTile],
-    warnings: &mut Vec<String>,
-) -> confirm::Confirmed {
-    let tol = agreement_tol_m(&tiles[cands[c.chosen].0.tile].geo);
-    let (k, s, lead) = match arbitrate(m, cands, c.chosen, points, tiles, tol) {
-        None => return c,
-        Some(Verdict::Upheld { lead }) => {
-            return confirm::Confirmed {
-                mosaic_lead: Some(lead),
-                ..c
-            };
-        }
-        Some(Verdict::Elsewhere { k, s, lead }) => (k, s, lead),
-    };
-    let origin = tiles[cands[c.chosen].0.tile].geo.center;
-    let from = placement(&cands[c.chosen].0, &cands[c.chosen].1, tiles, origin);
-    // The candidate's correlation terms stay those of its tile's own best placement.
-    let a = cands[k].0.alignment.expect("an aligned candidate");
-    cands[k].0.alignment = Some(Alignment {
-        theta: s.theta,
-        scale: s.scale,
-        t: s.t,
-        ..a
-    });
-    cands[k].0.meters_per_unit =
-        s.scale * tiles[cands[k].0.tile].geo.meters_per_pixel / cands[k].1.cell;
-    let to = placement(&cands[k].0, &cands[k].1, tiles, origin);
-    let d = (from.east_north[0] - to.east_north[0]).hypot(from.east_north[1] - to.east_north[1]);
-    warnings.push(format!(
-        "the gallery's mosaic places the BEV with tile {} {d:.0} m from the confirmed place (tile {}), leading every other place by {lead:.3} or more: the answer is that placement, unconfirmed (low confidence 0.00: neither the clip's halves nor the covering tiles were asked about it)",
-        tiles[cands[k].0.tile].id,
-        tiles[cands[c.chosen].0.tile].id,
-    ));
-    confirm::Confirmed {
-        chosen: k,
-        agreement: None,
-        peak: f64::from(a.peak),
-        margin: 0.0,
-        rival: None,
-        confidence: 0.0,
-        overruled: true,
-        mosaic_lead: Some(lead),
-    }
-}
-
-/// Rounds in which the winner's grid periods (its tile's alternatives less its best) are tried
-/// from the winner both ways, until it stays.
-const PERIOD_ROUNDS: usize = 3;
-
-/// The place the mosaic prefers among every candidate's placement and its alternatives, and the
-/// winner's grid periods away from it, all scored in the chosen candidate's BEV ([`Court`]).
-/// Returns the winner, expressed in the candidate whose tile holds it best, when it is not the
-/// chosen place (farther than [`RIVAL_SHARE`] of a tile side), with its least lead over any
-/// other place (`tol_m` apart); or, when it is the chosen place, its least lead over the places
-/// beyond that radius. `None`: the chosen place was not rendered, or no place beyond it was.
-fn arbitrate(
-    m: &mosaic::Mosaic,
-    cands: &[(Candidate, BevFrame)],
-    chosen: usize,
-    points: &[Point],
-    tiles: &[GalleryTile],
-    tol_m: f64,
-) -> Option<Verdict> {
-    let mut court = Court::new(m, cands, tiles, chosen, points, tol_m);
-    let own = |k: usize| cands[k].0.alignment.map(|a| (k, sim(&a)));
-    let first: Vec<Hyp> = (0..cands.len())
-        .filter_map(own)
-        .flat_map(|(k, s)| {
-            std::iter::once((k, s)).chain(cands[k].0.alternatives.iter().map(move |a| (k, *a)))
-        })
-        .collect();
-    court.add(&first);
-    let (mut best, mut leads) = court.verdict()?;
-    for _ in 0..PERIOD_ROUNDS {
-        let (k, s) = court.hyps[best];
-        let Some(base) = own(k) else { break };
-        let o = court.centre(&base);
-        let mpp = tiles[cands[k].0.tile].geo.meters_per_pixel;
-        let shifted: Vec<Hyp> = cands[k]
-            .0
-            .alternatives
-            .iter()
-            .map(|a| {
-                let c = court.centre(&(k, *a));
-                [c[0] - o[0], c[1] - o[1]]
-            })
-            .flat_map(|d| [d, [-d[0], -d[1]]])
-            .map(|d| {
-                let t = [s.t[0] + d[0] / mpp, s.t[1] - d[1] / mpp];
-                (k, Similarity2 { t, ..s })
-            })
-            .collect();
-        if court.add(&shifted) == 0 {
-            break;
-        }
-        let (b, l) = court.verdict()?;
-        let stays = b == best;
-        (best, leads) = (b, l);
-        if stays {
-            break;
-        }
-    }
-    // The mosaic cannot overrule a place it could not render (too little of the BEV on the
-    // gallery there), and within the matcher's rival radius of the confirmed place it is that
-    // place.
-    let b = court.centre(&own(chosen)?);
-    let seen = (0..court.hyps.len()).any(|h| {
-        let c = court.centres[h];
-        court.drawn[h].is_some() && (c[0] - b[0]).hypot(c[1] - b[1]) <= tol_m
-    });
-    if !seen {
-        return None;
-    }
-    let a = court.centres[best];
-    let g = &tiles[cands[chosen].0.tile].geo;
-    let radius = RIVAL_SHARE * f64::from(g.width.max(g.height)) * g.meters_per_pixel;
-    if (a[0] - b[0]).hypot(a[1] - b[1]) <= radius {
-        return court
-            .least_beyond(best, &leads, radius)
-            .map(|lead| Verdict::Upheld { lead });
-    }
-    let (k, s) = court.holder(court.hyps[best]);
-    let lead = leads.iter().map(|v| v.1).fold(f64::INFINITY, f64::min);
-    Some(Verdict::Elsewhere { k, s, lead })
-}
-
-/// What the mosaic says of the confirmed place ([`arbitrate`]).
-enum Verdict {
-    /// It wins, leading every place beyond the rival radius by `lead` or more.
-    Upheld { lead: f64 },
-    /// Candidate `k` under `s` wins, leading every other place by `lead` or more.
-    Elsewhere { k: usize, s: Similarity2, lead: f64 },
-}
-
-/// A place the mosaic weighs: a candidate and a similarity from its BEV frame's pixels into its
-/// tile's (full pixels).
-type Hyp = (usize, Similarity2);
-
-/// Places rendered from the gallery's mosaic under one BEV (the chosen candidate's, drawn from
-/// the points at about [`mosaic::SAMPLES`] a side), and their duels.
-struct Court<'a> {
-    m: &'a mosaic::Mosaic<'a>,
-    cands: &'a [(Candidate, BevFrame)],
-    tiles: &'a [GalleryTile],
-    coarse: BevFrame,
-    samples: mosaic::Samples,
-    grey: Vec<f32>,
-    tol_m: f64,
-    hyps: Vec<Hyp>,
-    /// Each held place's BEV centre ([`Court::centre`]).
-    centres: Vec<[f64; 2]>,
-    drawn: Vec<Option<Vec<f32>>>,
-}
-
-impl<'a> Court<'a> {
-    fn new(
-        m: &'a mosaic::Mosaic<'a>,
-        cands: &'a [(Candidate, BevFrame)],
-        tiles: &'a [GalleryTile],
-        chosen: usize,
-        points: &[Point],
-        tol_m: f64,
-    ) -> Court<'a> {
-        let f = cands[chosen].1;
-        let q = (f.width / mosaic::SAMPLES).max(1);
-        let coarse = BevFrame {
-            cell: f.cell * f64::from(q),
-            width: f.width / q,
-            height: f.height / q,
-            ..f
-        };
-        let bev = rasterise(points, &coarse);
-        let samples = mosaic::Samples::new(&bev.rgb, &bev.mask);
-        let mut court = Court {
-            m,
-            cands,
-            tiles,
-            coarse,
-            samples,
-            grey: Vec::new(),
-            tol_m,
-            hyps: Vec::new(),
-            centres: Vec::new(),
-            drawn: Vec::new(),
-        };
-        if let Some(a) = cands[chosen].0.alignment {
-            let p = court.placement(&(chosen, sim(&a)));
-            court.grey = court.samples.grey(court.samples.spacing(&p));
-        }
-        court
-    }
-
-    /// Coarse BEV pixels to metres east/north of the mosaic's origin under `h`.
-    fn placement(&self, (k, s): &Hyp) -> mosaic::Placement {
-        let (fk, t) = (&self.cands[*k].1, self.cands[*k].0.tile);
-        let (g, c) = (&self.tiles[t].geo, self.m.centre(t));
-        let at = |p: [f64; 2]| {
-            let (e, n) = g.east_north(s.apply(fk.to_px(&self.coarse.from_px(p)).0));
-            [e + c[0], n + c[1]]
-        };
-        let (o, x, y) = (at([0.0, 0.0]), at([1.0, 0.0]), at([0.0, 1.0]));
-        [
-            x[0] - o[0],
-            y[0] - o[0],
-            o[0],
-            x[1] - o[1],
-            y[1] - o[1],
-            o[1],
-        ]
-    }
-
-    /// Where `h` puts the BEV centre (metres east/north of the origin).
-    fn centre(&self, h: &Hyp) -> [f64; 2] {
-        let p = self.placement(h);
-        let (x, y) = (
-            f64::from(self.coarse.width) / 2.0,
-            f64::from(self.coarse.height) / 2.0,
-        );
-        [p[0] * x + p[1] * y + p[2], p[3] * x + p[4] * y + p[5]]
-    }
-
-    fn apart(&self, a: usize, b: usize) -> bool {
-        let (ca, cb) = (self.centres[a], self.centres[b]);
-        (ca[0] - cb[0]).hypot(ca[1] - cb[1]) > self.tol_m
-    }
-
-    /// Renders the places of `new` that are apart from every place held; returns how many.
-    fn add(&mut self, new: &[Hyp]) -> usize {
-        let mut fresh: Vec<(Hyp, [f64; 2])> = Vec::new();
-        for h in new {
-            let c = self.centre(h);
-            let near = |d: &[f64; 2]| (c[0] - d[0]).hypot(c[1] - d[1]) <= self.tol_m;
-            if !self
-                .centres
-                .iter()
-                .chain(fresh.iter().map(|f| &f.1))
-                .any(near)
-            {
-                fresh.push((*h, c));
-            }
-        }
-        let drawn = crate::par::map(fresh.len(), |i| {
-            self.m.render(&self.samples, &self.placement(&fresh[i].0))
-        });
-        self.hyps.extend(fresh.iter().map(|f| f.0));
-        self.centres.extend(fresh.iter().map(|f| f.1));
-        self.drawn.extend(drawn);
-        fresh.len()
-    }
-
-    /// The place that wins the most duels (then the largest summed lead), and its lead over
-    /// each other place it dueled (that place's index and the lead).
-    fn verdict(&self) -> Option<(usize, Vec<(usize, f64)>)> {
-        let ids: Vec<usize> = (0..self.hyps.len())
-            .filter(|&a| self.drawn[a].is_some())
-            .collect();
-        let n = ids.len();
-        let mut lead: Vec<Vec<(usize, f64)>> = crate::par::map(n, |i| {
-            let a = ids[i];
-            ids.iter()
-                .filter_map(|&b| match (&self.drawn[a], &self.drawn[b]) {
-                    (Some(x), Some(y)) if a != b && self.apart(a, b) => {
-                        mosaic::duel(&self.grey, x, y).map(|v| (b, v))
-                    }
-                    _ => None,
-                })
-                .collect()
-        });
-        let key = |a: usize| {
-            let wins = lead[a].iter().filter(|v| v.1 > 0.0).count();
-            (wins, lead[a].iter().map(|v| v.1).sum::<f64>())
-        };
-        let best = (0..n).max_by(|&a, &b| {
-            key(a)
-                .partial_cmp(&key(b))
-                .unwrap_or(std::cmp::Ordering::Equal)
-        })?;
-        Some((ids[best], lead.swap_remove(best)))
-    }
-
-    /// The least of `leads` over the places farther than `radius` from place `h`.
-    fn least_beyond(&self, h: usize, leads: &[(usize, f64)], radius: f64) -> Option<f64> {
-        let c = self.centres[h];
-        leads
-            .iter()
-            .filter(|(b, _)| {
-                let d = self.centres[*b];
-                (c[0] - d[0]).hypot(c[1] - d[1]) > radius
-            })
-            .map(|v| v.1)
-            .reduce(f64::min)
-    }
-
-    /// `h` expressed in the aligned candidate whose tile holds its BEV centre farthest from the
-    /// tile's edges (`h` itself when none holds it).
-    fn holder(&self, h: Hyp) -> Hyp {
-        let c = self.centre(&h);
-        let room = |j: usize| {
-            let t = self.cands[j].0.tile;
-            let g = &self.tiles[t].geo;
-            let o = self.m.centre(t);
-            let hw = 0.5 * f64::from(g.width) * g.meters_per_pixel;
-            let hh = 0.5 * f64::from(g.height) * g.meters_per_pixel;
-            (hw - (c[0] - o[0]).abs()).min(hh - (c[1] - o[1]).abs())
-        };
-        let holder = (0..self.cands.len())
-            .filter(|&j| self.cands[j].0.alignment.is_some() && room(j) > 0.0)
-            .max_by(|&a, &b| room(a).total_cmp(&room(b)));
-        let Some(j) = holder.filter(|&j| j != h.0) else {
-            return h;
-        };
-        // Frame j's pixels → the ground → frame k's pixels → tile k → metres → tile j.
-        let (fj, fk) = (&self.cands[j].1, &self.cands[h.0].1);
-        let (gk, ck) = (
-            &self.tiles[self.cands[h.0].0.tile].geo,
-            self.m.centre(self.cands[h.0].0.tile),
-        );
-        let tj = self.cands[j].0.tile;
-        let (gj, cj) = (&self.tiles[tj].geo, self.m.centre(tj));
-        let map = |p: [f64; 2]| {
-            let (e, n) = gk.east_north(h.1.apply(fk.to_px(&fj.from_px(p)).0));
-            let (e, n) = (e + ck[0] - cj[0], n + ck[1] - cj[1]);
-            [
-                e / gj.meters_per_pixel + f64::from(gj.width) / 2.0,
-                f64::from(gj.height) / 2.0 - n / gj.meters_per_pixel,
-            ]
-        };
-        let (o, x) = (map([0.0, 0.0]), map([1.0, 0.0]));
-        let d = [x[0] - o[0], x[1] - o[1]];
-        let s = Similarity2 {
-            theta: d[1].atan2(d[0]).rem_euclid(std::f64::consts::TAU),
-            scale: d[0].hypot(d[1]),
-            t: o,
-        };
-        (j, s)
-    }
 }
 
 #[cfg(test)]

@@ -1,0 +1,289 @@
+//! The alignment stage: each candidate tile aligned with the BEV under the altitude hypotheses
+//! (by the correlation matcher, the learned one or both, their features and surfaces cached), and
+//! each tile's hypothesis chosen by the consensus of the tiles' placements.
+
+use super::*;
+
+/// Metres within which two placements of the BEV centre agree: 2 % of a tile side, ≥ 5 m.
+pub(super) fn agreement_tol_m(g: &TileGeo) -> f64 {
+    (0.02 * f64::from(g.width) * g.meters_per_pixel).max(5.0)
+}
+
+/// Picks each candidate tile's hypothesis from `aligned` (its alignments under the scale
+/// hypotheses tried): the one that the most other candidate tiles agree with (correct
+/// alignments of different tiles put the BEV in one place, wrong ones scatter), then the best
+/// correlation; keeps the `k` best candidates so judged, in retrieval order.
+pub(super) fn agreeing_hypotheses(
+    aligned: Vec<(Candidate, BevFrame)>,
+    tiles: &[GalleryTile],
+    k: usize,
+) -> Vec<(Candidate, BevFrame)> {
+    let Some(first) = aligned.first().map(|c| c.0.tile) else {
+        return Vec::new();
+    };
+    let mut tried: Vec<Vec<(Candidate, BevFrame)>> = Vec::new();
+    for c in aligned {
+        match tried.iter_mut().find(|t| t[0].0.tile == c.0.tile) {
+            Some(t) => t.push(c),
+            None => tried.push(vec![c]),
+        }
+    }
+    let origin = tiles[first].geo.center;
+    let (mut placed, mut group) = (Vec::new(), Vec::new());
+    for (g, t) in tried.iter().enumerate() {
+        for (c, f) in t {
+            placed.push(placement(c, f, tiles, origin));
+            group.push(g);
+        }
+    }
+    let support = validate::support(&placed, &group, agreement_tol_m(&tiles[first].geo));
+    let key = |s: usize, c: &Candidate| (s, c.alignment.map_or(-1.0, |a| a.peak));
+    let by_key = |a: &((Candidate, BevFrame), usize), b: &((Candidate, BevFrame), usize)| {
+        key(a.1, &a.0.0)
+            .partial_cmp(&key(b.1, &b.0.0))
+            .unwrap_or(std::cmp::Ordering::Equal)
+    };
+    let mut at = 0;
+    let mut picks = Vec::new();
+    for t in tried {
+        let n = t.len();
+        let best = t
+            .into_iter()
+            .zip(support[at..at + n].iter().copied())
+            .max_by(by_key)
+            .expect("a hypothesis per candidate");
+        picks.push(best);
+        at += n;
+    }
+    picks.sort_by(|a, b| by_key(b, a));
+    picks.truncate(k.max(1));
+    picks.sort_by(|a, b| b.0.0.retrieval.total_cmp(&a.0.0.retrieval));
+    picks.into_iter().map(|p| p.0).collect()
+}
+
+/// Tiles of the overall ranking that the first round aligns (under their nearest altitude
+/// hypotheses), and tiles each altitude hypothesis brings by its own retrieval: at most
+/// 7 × 5 + 7 × 3 = 56 alignments (README, "Localization", for the counts tried).
+pub(super) const RANKED: usize = 7;
+pub(super) const PER_ALTITUDE: usize = 3;
+/// Altitude hypotheses each ranked tile is aligned under: those nearest its retrieval's scale.
+const ALTITUDES_ALIGNED: usize = 5;
+
+/// The first round's (tile, metres per unit) pairs: each of `ranked` (tile, its best retrieval
+/// scale) under the `ALTITUDES_ALIGNED` altitude hypotheses (`altitude_ms`, metres per unit)
+/// nearest that scale, and each altitude hypothesis's `each` best tiles by its own retrieval;
+/// each pair at the scale that altitude's retrieval implies for that tile, none twice.
+pub(super) fn first_round_jobs(
+    per_altitude: &[Vec<(f32, f64)>],
+    altitude_ms: &[f64],
+    ranked: &[(usize, f64)],
+    each: usize,
+) -> Vec<(usize, f64)> {
+    let mut pairs: Vec<(usize, usize)> = Vec::new();
+    for &(i, m) in ranked {
+        let mut alts: Vec<usize> = (0..altitude_ms.len()).collect();
+        alts.sort_by(|&a, &b| {
+            (altitude_ms[a] / m)
+                .ln()
+                .abs()
+                .total_cmp(&(altitude_ms[b] / m).ln().abs())
+        });
+        pairs.extend(alts.into_iter().take(ALTITUDES_ALIGNED).map(|a| (i, a)));
+    }
+    for a in 0..altitude_ms.len() {
+        let sims: Vec<f32> = per_altitude.iter().map(|v| v[a].0).collect();
+        for (i, _) in evidence::rank(&sims).into_iter().take(each) {
+            if !pairs.contains(&(i, a)) {
+                pairs.push((i, a));
+            }
+        }
+    }
+    pairs
+        .into_iter()
+        .map(|(i, a)| (i, per_altitude[i][a].1))
+        .collect()
+}
+
+/// Draws the BEV for one candidate under the metres-per-unit hypothesis `m` (at the tile pixels
+/// per BEV cell that the first BEV's `cell` gives, two tile sides across), upsamples it to the
+/// matcher's working resolution and aligns it with the tile shrunk as much; the alignment is
+/// in full tile pixels. An `earlier` alignment of the tile (with the frame of its BEV) starts
+/// the matcher from there as well.
+#[allow(clippy::too_many_arguments)]
+/// Aligns candidates with the configured matcher, keeping the learned features it computed:
+/// a tile's are the same for every altitude hypothesis, a BEV's for every tile.
+pub(super) struct Aligner<'a> {
+    matcher: Matcher,
+    learned: Option<&'a matcher::learned::Learned>,
+    tiles: Features<(usize, u32)>,
+    bevs: Features<(usize, usize, u64, u32, [u64; 3])>,
+}
+
+type Features<K> = std::sync::Mutex<
+    std::collections::HashMap<K, Option<std::sync::Arc<Vec<crate::xfeat::Features>>>>,
+>;
+
+/// The value under `key`, computed (outside the lock) when it is not there yet.
+fn cached<K: std::hash::Hash + Eq + Clone>(
+    map: &Features<K>,
+    key: K,
+    make: impl FnOnce() -> Option<Vec<crate::xfeat::Features>>,
+) -> Option<std::sync::Arc<Vec<crate::xfeat::Features>>> {
+    if let Some(v) = map.lock().expect("not poisoned").get(&key) {
+        return v.clone();
+    }
+    let v = make().map(std::sync::Arc::new);
+    map.lock().expect("not poisoned").insert(key, v.clone());
+    v
+}
+
+impl<'a> Aligner<'a> {
+    pub(super) fn new(o: &'a LocalizeOptions) -> Self {
+        Self {
+            matcher: o.matcher,
+            learned: o.learned.as_deref(),
+            tiles: Default::default(),
+            bevs: Default::default(),
+        }
+    }
+
+    /// The alignment of a BEV raster `r` (drawn from `points` in `frame`) with tile `i` shrunk
+    /// by `ka` (`small`), with `n` [`matcher::alternatives`] of it.
+    pub(super) fn align(
+        &self,
+        r: &Raster,
+        small: &RgbImage,
+        hint: Option<Similarity2>,
+        (i, ka, n): (usize, u32, usize),
+        (points, frame): (&[Point], &BevFrame),
+    ) -> Option<(Alignment, Vec<Similarity2>)> {
+        let learned = self
+            .learned
+            .filter(|_| self.matcher != Matcher::Correlation);
+        let Some(l) = learned else {
+            return matcher::align_with_alternatives(r, small, hint, n);
+        };
+        let bev_key = (
+            points.as_ptr() as usize,
+            points.len(),
+            frame.cell.to_bits(),
+            frame.width,
+            [
+                frame.north.x.to_bits(),
+                frame.north.y.to_bits(),
+                frame.north.z.to_bits(),
+            ],
+        );
+        let bev = cached(&self.bevs, bev_key, || l.bev_features(r).ok());
+        let tile = cached(&self.tiles, (i, ka), || {
+            l.features(small).ok().map(|f| vec![f])
+        });
+        let placed = bev
+            .zip(tile)
+            .and_then(|(b, t)| matcher::learned::place(&b, &t[0], LEARNED_SCALES));
+        let found = placed.and_then(|m| {
+            let a = matcher::verify(r, small, m.fit.sim)?;
+            Some(Alignment {
+                inliers: m.fit.inliers.len(),
+                ..a
+            })
+        });
+        match self.matcher {
+            Matcher::Both if found.is_none_or(|a| a.inliers < MIN_INLIERS) => {
+                matcher::align_with_alternatives(r, small, hint, n)
+            }
+            _ => found.map(|a| (a, matcher::alternatives(r, small, sim(&a), n))),
+        }
+    }
+}
+
+/// Tile pixels per BEV pixel the learned matcher accepts (the correlation matcher's range).
+const LEARNED_SCALES: (f64, f64) = (0.75, 1.34);
+/// Matches agreeing on a placement for the combined matcher to take the learned one.
+const MIN_INLIERS: usize = 12;
+
+#[allow(clippy::too_many_arguments)]
+pub(super) fn align_candidate(
+    aligner: &Aligner,
+    points: &[crate::reconstruct::Point],
+    plane: &ground::Plane,
+    centroid: &Vector3<f64>,
+    towards: &Vector3<f64>,
+    i: usize,
+    tile: &GalleryTile,
+    m: f64,
+    cell: f64,
+    retrieval: f32,
+    fallback: &BevFrame,
+    earlier: Option<(Alignment, BevFrame)>,
+    alternatives: bool,
+) -> (Candidate, BevFrame) {
+    let g = &tile.geo;
+    let mut others = Vec::new();
+    // The points set the BEV's resolution (k tile pixels a cell); the matcher works on a tile
+    // of at least ALIGN_SIDE pixels (ka tile pixels a BEV pixel).
+    let k = shrink(cell * m, g.meters_per_pixel);
+    let ka = k.min((g.width.max(g.height) / ALIGN_SIDE).max(1));
+    let side = (2 * g.width.max(g.height) / k).clamp(32, 1024);
+    let k_cell = f64::from(k) * g.meters_per_pixel / m;
+    let up = (2 * g.width.max(g.height) / ka).clamp(32, 2048);
+    let up_cell = k_cell * f64::from(side) / f64::from(up);
+    let frames = BevFrame::new(plane, centroid, towards, k_cell, side, side)
+        .zip(BevFrame::new(plane, centroid, towards, up_cell, up, up));
+    let (alignment, frame) = match frames {
+        Some((drawn, frame)) => {
+            let r = upsample(&raster_of(&rasterise(points, &drawn)), up);
+            let small = image::imageops::resize(
+                &tile.image,
+                (g.width / ka).max(16),
+                (g.height / ka).max(16),
+                image::imageops::FilterType::Triangle,
+            );
+            let f = f64::from(g.width) / f64::from(small.width());
+            // An earlier alignment, carried into this BEV's pixels and the shrunk tile's.
+            let hint = earlier.map(|(a, from)| {
+                let s = carry(&a, &from, &frame);
+                Similarity2 {
+                    scale: s.scale / f,
+                    t: s.t.map(|v| v / f),
+                    ..s
+                }
+            });
+            let n = if alternatives { ALTERNATIVES } else { 0 };
+            let found = aligner.align(&r, &small, hint, (i, ka, n), (points, &frame));
+            let full = |s: Similarity2| Similarity2 {
+                scale: s.scale * f,
+                t: s.t.map(|v| v * f),
+                ..s
+            };
+            let found = found.map(|(a, alts)| {
+                others = alts.into_iter().map(full).collect();
+                a
+            });
+            let a = found.map(|a| Alignment {
+                scale: a.scale * f,
+                t: a.t.map(|v| v * f),
+                ..a
+            });
+            (a, frame)
+        }
+        None => (
+            None,
+            BevFrame {
+                cell: f64::NAN,
+                ..*fallback
+            },
+        ),
+    };
+    let candidate = Candidate {
+        tile: i,
+        retrieval,
+        alignment,
+        meters_per_unit: alignment.map_or(m, |a| a.scale * g.meters_per_pixel / frame.cell),
+        alternatives: others,
+        geometric: 0.0,
+        feature: 0.0,
+        score: 0.0,
+    };
+    (candidate, frame)
+}
