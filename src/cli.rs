@@ -98,8 +98,9 @@ enum Command {
     /// Localize a scene's clip: reconstruct it, draw the BEV, retrieve and align the top-K
     /// gallery candidates, validate them and give every frame's position and heading. Writes
     /// OUT/result.json (uavloc-result/1), OUT/trajectory.geojson, OUT/trajectory.csv,
-    /// OUT/bev.png and OUT/candidates.jpg; prints per-stage timings (and the metrics when the scene has ground
-    /// truth).
+    /// OUT/bev.png and OUT/candidates.jpg; with ground truth also OUT/msr.svg (the MSR curve) and
+    /// OUT/errors.svg (the error per frame); prints per-stage timings (and the metrics when the
+    /// scene has ground truth).
     Localize {
         /// Scene folder or scene.json.
         scene: PathBuf,
@@ -152,7 +153,8 @@ enum Command {
     /// classified by its offset in blocks of the street grid); `university1652` and `sues200`
     /// read those datasets' layouts from --data (listed, not localized: they have no tile
     /// geography). The generated suites are reconstructed and localized scene by scene;
-    /// per-scene rows (peak, agreement, confidence) and the metrics go to OUT/bench.json.
+    /// per-scene rows (peak, agreement, confidence) and the metrics go to OUT/bench.json, the MSR
+    /// curves of every variant to OUT/msr.svg and the per-scene median errors to OUT/scenes.svg.
     Bench {
         #[arg(long, value_enum, default_value_t = Suite::Standard)]
         suite: Suite,
@@ -245,6 +247,11 @@ enum Command {
         /// Address to listen on (0.0.0.0 exposes the app to the network).
         #[arg(long, default_value = "127.0.0.1")]
         host: String,
+        /// The models folder served under /models/, for the page's learned matcher (default:
+        /// where scripts/models.sh puts them, $UAVLOC_MODELS or ~/.cache/uavloc/models, when it
+        /// exists).
+        #[arg(long)]
+        models: Option<PathBuf>,
     },
 }
 
@@ -335,7 +342,6 @@ enum Backend {
     Ndarray,
 }
 
-/// result.json, trajectory.geojson, trajectory.csv, bev.png and candidates.jpg of a run.
 /// Fails at once, before any work, when `out` cannot be the output folder.
 fn check_out(out: &std::path::Path) -> Result<()> {
     if out.exists() && !out.is_dir() {
@@ -350,6 +356,7 @@ fn write_outputs(
     out: &std::path::Path,
     run: &pipeline::SceneRun,
     l: &crate::localize::Localization,
+    score: Option<&metrics::SceneScore>,
 ) -> Result<()> {
     let encode = |img: &image::RgbImage, format| -> Result<Vec<u8>> {
         let mut bytes = std::io::Cursor::new(Vec::new());
@@ -365,17 +372,21 @@ fn write_outputs(
         )
         .collect();
     let sheet = crate::sheet::contact_sheet(&thumbs, 200, 6);
-    let files = [
-        (
-            "trajectory.geojson",
-            serde_json::to_string_pretty(&pipeline::geojson(&run.result))?.into_bytes(),
-        ),
-        ("trajectory.csv", pipeline::csv(&run.result).into_bytes()),
-        ("bev.png", encode(&l.bev.rgb, image::ImageFormat::Png)?),
-        ("candidates.jpg", encode(&sheet, image::ImageFormat::Jpeg)?),
-        // Last, so that a result.json is never newer than the files beside it.
-        ("result.json", run.result.to_json().into_bytes()),
-    ];
+    let plots = score.map(crate::plots::run_plots).into_iter().flatten();
+    let files: Vec<(&str, Vec<u8>)> = plots
+        .map(|(name, svg)| (name, svg.into_bytes()))
+        .chain([
+            (
+                "trajectory.geojson",
+                serde_json::to_string_pretty(&pipeline::geojson(&run.result))?.into_bytes(),
+            ),
+            ("trajectory.csv", pipeline::csv(&run.result).into_bytes()),
+            ("bev.png", encode(&l.bev.rgb, image::ImageFormat::Png)?),
+            ("candidates.jpg", encode(&sheet, image::ImageFormat::Jpeg)?),
+            // Last, so that a result.json is never newer than the files beside it.
+            ("result.json", run.result.to_json().into_bytes()),
+        ])
+        .collect();
     publish(out, &files)
 }
 
@@ -659,8 +670,17 @@ fn run(cli: Cli) -> Result<()> {
             )
             .map_err(anyhow::Error::msg)?;
             eprintln!();
+            let score = match &s.scene.ground_truth {
+                Some(_) => Some(metrics::score(
+                    &s.scene,
+                    &s.footprints,
+                    &run.result,
+                    "result.json",
+                )?),
+                None => None,
+            };
             if let Ok(l) = &run.localization {
-                write_outputs(&out, &run, l)?;
+                write_outputs(&out, &run, l, score.as_ref())?;
             }
             for line in crate::timings::lines(&run.result.stages) {
                 println!("{line}");
@@ -697,13 +717,8 @@ fn run(cli: Cli) -> Result<()> {
                     );
                 }
             }
-            if s.scene.ground_truth.is_some() {
-                let m = metrics::aggregate(&[metrics::score(
-                    &s.scene,
-                    &s.footprints,
-                    &run.result,
-                    "result.json",
-                )?]);
+            if let Some(score) = &score {
+                let m = metrics::aggregate(std::slice::from_ref(score));
                 print!("{}", metrics::table(&m));
             }
             if run.localization.is_err() {
@@ -791,6 +806,7 @@ fn run(cli: Cli) -> Result<()> {
             }
             let started = web_time::Instant::now();
             let mut summary = serde_json::Value::Null;
+            let mut plots = Vec::new();
             let scenes: Vec<serde_json::Value> = match suite {
                 Suite::Standard | Suite::Appearance => {
                     let mut base = LocalizeOptions {
@@ -810,7 +826,7 @@ fn run(cli: Cli) -> Result<()> {
                         Splits::Test => Some(crate::bench::appearance::Split::Test),
                     };
                     let appearance = matches!(suite, Suite::Appearance);
-                    let (s, scenes) = crate::bench::report::generated_suite(
+                    let suite = crate::bench::report::generated_suite(
                         appearance,
                         &cache,
                         split,
@@ -819,8 +835,9 @@ fn run(cli: Cli) -> Result<()> {
                         site_removed,
                         &base,
                     )?;
-                    summary = s;
-                    scenes
+                    summary = suite.metrics;
+                    plots = suite.plots;
+                    suite.scenes
                 }
                 Suite::GallerySize => {
                     let cfg = crate::bench::gallery_size_config();
@@ -918,10 +935,18 @@ fn run(cli: Cli) -> Result<()> {
                 "suite": format!("{suite:?}").to_lowercase(), "engine": format!("{engine:?}").to_lowercase(), "site_removed": site_removed,
                 "scenes": scenes, "metrics": summary, "seconds": started.elapsed().as_secs_f64(),
             });
-            let path = out.join("bench.json");
-            std::fs::write(&path, serde_json::to_string_pretty(&report)?)
-                .with_context(|| path.display().to_string())?;
-            println!("wrote {}", path.display());
+            let files: Vec<(&str, Vec<u8>)> = plots
+                .into_iter()
+                .map(|(name, svg)| (name, svg.into_bytes()))
+                .chain([(
+                    "bench.json",
+                    serde_json::to_string_pretty(&report)?.into_bytes(),
+                )])
+                .collect();
+            publish(&out, &files)?;
+            for (name, _) in &files {
+                println!("wrote {}", out.join(name).display());
+            }
         }
         Command::Vggt {
             config,
@@ -1047,6 +1072,7 @@ fn run(cli: Cli) -> Result<()> {
             scene,
             app,
             host,
+            models,
         } => {
             let scene = scene.or_else(|| {
                 let d = PathBuf::from("out/demo");
@@ -1055,9 +1081,24 @@ fn run(cli: Cli) -> Result<()> {
             if let Some(d) = &scene {
                 anyhow::ensure!(d.is_dir(), "--scene {}: not a folder", d.display());
             }
+            if let Some(d) = &models {
+                anyhow::ensure!(d.is_dir(), "--models {}: not a folder", d.display());
+            }
+            let models = models.or_else(|| {
+                let d = crate::xfeat::weights::models_dir();
+                d.is_dir().then_some(d)
+            });
+            match &models {
+                Some(d) => println!("models {} under /models/", d.display()),
+                None => println!(
+                    "no models folder: the page's learned matcher needs them; {}",
+                    crate::xfeat::WEIGHTS_HINT
+                ),
+            }
             crate::serve::serve(
                 &app,
                 scene.as_deref(),
+                models.as_deref(),
                 &host,
                 port,
                 Default::default(),

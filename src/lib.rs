@@ -20,6 +20,7 @@ pub mod localize;
 pub mod metrics;
 pub mod par;
 pub mod pipeline;
+pub mod plots;
 pub mod reconstruct;
 pub mod result;
 pub mod retrieve;

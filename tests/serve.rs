@@ -17,8 +17,9 @@ const LIMITS: Limits = Limits {
     max_head_bytes: 16 * 1024,
 };
 
-/// A running server over a temporary app and scene folder; the scene has `big.bin` (8 MiB),
-/// `f.jpg`, a symlink out (`linked.txt`), a folder link out (`up`), and `page.html`.
+/// A running server over a temporary app, scene and models folder; the scene has `big.bin`
+/// (8 MiB), `f.jpg`, a symlink out (`linked.txt`), a folder link out (`up`), and `page.html`; the
+/// models `xfeat/xfeat.pt`.
 struct Server {
     _dir: tempfile::TempDir,
     addr: String,
@@ -26,8 +27,14 @@ struct Server {
 
 fn start() -> Server {
     let dir = tempfile::tempdir().unwrap();
-    let (app, scene) = (dir.path().join("app"), dir.path().join("scene"));
+    let (app, scene, models) = (
+        dir.path().join("app"),
+        dir.path().join("scene"),
+        dir.path().join("models"),
+    );
     std::fs::create_dir_all(app.join("pkg")).unwrap();
+    std::fs::create_dir_all(models.join("xfeat")).unwrap();
+    std::fs::write(models.join("xfeat/xfeat.pt"), "weights").unwrap();
     std::fs::create_dir_all(&scene).unwrap();
     std::fs::write(app.join("index.html"), "<html>app</html>").unwrap();
     std::fs::write(app.join("pkg/uavloc.js"), "// js").unwrap();
@@ -40,7 +47,7 @@ fn start() -> Server {
     let (tx, rx) = std::sync::mpsc::channel();
     let (a, s) = (app.clone(), scene.clone());
     std::thread::spawn(move || {
-        let r = serve(&a, Some(&s), "127.0.0.1", 0, LIMITS, |url| {
+        let r = serve(&a, Some(&s), Some(&models), "127.0.0.1", 0, LIMITS, |url| {
             tx.send(url.to_string()).unwrap()
         });
         panic!("serve returned: {r:?}");
@@ -154,6 +161,11 @@ fn files_are_streamed_whole_with_safe_headers() {
     assert!(head.contains("sandbox"), "{head}");
     let (_, head, _) = get(&srv.addr, "/");
     assert!(head.contains("frame-ancestors 'none'"), "{head}");
+    // The models folder is served as data, for the page's learned matcher.
+    let (status, head, body) = get(&srv.addr, "/models/xfeat/xfeat.pt");
+    assert_eq!((status, body.as_slice()), (200, &b"weights"[..]));
+    assert!(head.to_ascii_lowercase().contains("sandbox"), "{head}");
+    assert_eq!(get(&srv.addr, "/models/../secret.txt").0, 404);
 }
 
 /// Opens `n` sockets that each do `stall` and then wait: they must hold nothing.
@@ -238,7 +250,7 @@ fn many_clients_at_once() {
 #[test]
 fn a_folder_without_the_app_is_refused() {
     let dir = tempfile::tempdir().unwrap();
-    let err = serve(dir.path(), None, "127.0.0.1", 0, LIMITS, |_| {}).unwrap_err();
+    let err = serve(dir.path(), None, None, "127.0.0.1", 0, LIMITS, |_| {}).unwrap_err();
     assert!(err.contains("no index.html"), "{err}");
     assert!(Path::new(dir.path()).exists());
 }

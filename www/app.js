@@ -244,7 +244,7 @@ function run() {
   setRunning(true);
   setStage("starting…", 0);
   document.body.dataset.run = "running";
-  const options = { top_k: Number($("top-k").value), refine: Number($("refine").value), validation: $("validation").value };
+  const options = { top_k: Number($("top-k").value), refine: Number($("refine").value), validation: $("validation").value, matcher: $("matcher").value };
   if (engine() === "vggt") {
     options.engine = "vggt";
     if (vggt.config !== null) options.vggt_config = vggt.config;
@@ -254,8 +254,16 @@ function run() {
   worker.postMessage({ kind: "run", sceneJson: current.sceneJson, files, base: current.base, options, weights: vggt.source });
 }
 
+// The learned matcher's weights, loaded by the worker from uavloc serve's /models/ (or browser
+// storage) as a run starts.
+function onXfeat(m) {
+  if (m.kind === "weights-progress") setStage(`XFeat weights: ${(m.loaded / 2 ** 20).toFixed(1)} MB (${m.from})`, m.total ? m.loaded / m.total : 0);
+  else if (m.kind === "weights") message(`XFeat weights (Apache-2.0): ${(m.bytes / 2 ** 20).toFixed(1)} MB from ${m.from}`, "info");
+}
+
 function onWorker(m) {
-  if (m.kind.startsWith("weights")) onWeights(m);
+  if (m.kind.startsWith("weights") && m.model === "xfeat") onXfeat(m);
+  else if (m.kind.startsWith("weights")) onWeights(m);
   else if (m.kind === "ready") $("device").textContent = `uavloc ${version()} — pipeline worker ready`;
   else if (m.kind === "progress") setStage(m.stage, m.share);
   else if (m.kind === "warning") message(m.text, "warning");
@@ -315,6 +323,11 @@ function showPage(p) {
     const c = p.candidates[i];
     const li = document.createElement("li");
     if (c.chosen) li.className = "chosen";
+    // Hovering a candidate highlights its footprint on the map.
+    li.dataset.rank = c.rank;
+    const paths = () => document.querySelectorAll(`.uavloc-candidate.rank-${c.rank}`);
+    li.addEventListener("mouseenter", () => paths().forEach((e) => e.classList.add("hover")));
+    li.addEventListener("mouseleave", () => paths().forEach((e) => e.classList.remove("hover")));
     const img = document.createElement("img");
     if (p.candidate_thumbs) img.src = blobUrl(p.candidate_thumbs[i], "image/jpeg");
     img.alt = `tile ${c.id}`;
@@ -337,7 +350,16 @@ function showPage(p) {
     ["MSR@10 m", fixed(m.msr?.["10"], 2)],
     ["confidence", conf],
   ] : [["ground truth", "none in this scene"], ["confidence", conf]]);
+  const c = p.confidence_parts;
+  table($("confidence"), c ? [
+    ["agreement (the clip's halves, covering tiles)", fixed(c.agreement, 2)],
+    ["strength (peak correlation)", `${fixed(c.strength, 2)} (${fixed(c.peak, 3)})`],
+    ["distinctness (margin over the tile's next place)", `${fixed(c.distinctness, 2)} (${fixed(c.margin, 3)})`],
+    ["runner-up place's confidence, taken off", fixed(c.rival, 2)],
+    ["the gallery mosaic's least lead (recorded)", fixed(c.mosaic_lead, 3)],
+  ] : []);
   showTimings($("timing-bar"), $("timings"), p.result.stages);
+  showPlots(p.plots);
   const frames = p.result.frames.map((f, i) => ({
     lat: f.lat, lon: f.lon, heading_deg: f.heading_deg, image: f.image,
     t: current.scene.frames[i]?.t ?? null, thumb: thumbs[i] ?? null,
@@ -348,6 +370,33 @@ function showPage(p) {
     candidates: p.candidates.map((c) => ({ id: c.id, rank: c.rank, score: c.score, chosen: c.chosen, bounds: c.bounds })),
   });
   for (const id of ["export-json", "export-geojson", "export-csv"]) $(id).disabled = false;
+}
+
+// The run's SVG plots (made by uavloc from the metrics; scene names escaped there), parsed as
+// SVG rather than set as HTML, each with an export button.
+function showPlots(plots) {
+  const box = $("plots");
+  const exports = $("export-plots");
+  box.replaceChildren();
+  exports.replaceChildren();
+  if (!plots.length) {
+    const p = document.createElement("p");
+    p.className = "muted";
+    p.textContent = "no ground truth in this scene: nothing to plot";
+    box.append(p);
+    return;
+  }
+  for (const { name, svg } of plots) {
+    const doc = new DOMParser().parseFromString(svg, "image/svg+xml");
+    const node = document.importNode(doc.documentElement, true);
+    node.dataset.file = name;
+    box.append(node);
+    const b = document.createElement("button");
+    b.type = "button";
+    b.textContent = name;
+    b.addEventListener("click", () => download(name, svg, "image/svg+xml"));
+    exports.append(b);
+  }
 }
 
 function download(name, text, type) {

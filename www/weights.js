@@ -1,4 +1,4 @@
-// VGGT weights for the pipeline worker: from a URL (streamed, with progress and a stall timeout)
+// Model weights for the pipeline worker (VGGT's, XFeat's): from a URL (streamed, with progress and a stall timeout)
 // or a picked file, kept in the browser's Cache Storage after the first load (keyed by the URL,
 // or by the file's name and size) so that later visits read them from disk.
 

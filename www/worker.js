@@ -1,6 +1,6 @@
 // The pipeline's Web Worker: fetches the gallery's XYZ tiles (concurrency limit, timeout,
 // retries; failed tiles are reported and the run goes on with what arrived), loads the VGGT
-// weights when that engine is chosen (www/weights.js), then runs the wasm pipeline with the tile
+// weights when that engine is chosen and XFeat's when the learned matcher is (www/weights.js), then runs the wasm pipeline with the tile
 // descriptors kept in IndexedDB (www/descriptors.js), posting progress. The page cancels by terminating the worker.
 import init, { xyzTiles, runScene } from "../pkg/uavloc.js";
 import * as weightsStore from "./weights.js";
@@ -59,30 +59,46 @@ async function fetchTiles(sceneJson, files, base) {
   return failed;
 }
 
-// The weights this worker holds or is loading: {key, promise of the bytes}. runScene keeps the
-// model built from them while the same array comes back.
-let weights = null;
+// The weights this worker holds or is loading, by model ("vggt", "xfeat"): {key, promise of the
+// bytes}. runScene keeps the VGGT model built from them while the same array comes back.
+const held = {};
 
-function ensureWeights(source) {
+// XFeat's weights as `uavloc serve` serves them (scripts/models.sh puts them in the models folder).
+const XFEAT = { url: "models/xfeat/xfeat.pt" };
+
+function ensureWeights(source, model = "vggt") {
   const key = weightsStore.storageKey(source);
+  const weights = held[model];
   if (weights && weights.key === key) return weights.promise;
   const name = weightsStore.label(source);
   const promise = weightsStore.load(source, (loaded, total, from) =>
-    postMessage({ kind: "weights-progress", name, loaded, total, from })).then((got) => {
-    postMessage({ kind: "weights", name, bytes: got.bytes.length, from: got.from });
+    postMessage({ kind: "weights-progress", model, name, loaded, total, from })).then((got) => {
+    postMessage({ kind: "weights", model, name, bytes: got.bytes.length, from: got.from });
     if (got.warning) postMessage({ kind: "warning", text: got.warning });
     return got.bytes;
   });
-  weights = { key, promise };
+  held[model] = { key, promise };
   // A failed load is not kept: the next request tries again.
-  promise.catch(() => { if (weights && weights.promise === promise) weights = null; });
+  promise.catch(() => { if (held[model]?.promise === promise) delete held[model]; });
   return promise;
+}
+
+// The learned matcher's weights, or a warning and the correlation matcher when they cannot be had.
+async function withXfeat(options) {
+  if (!options.matcher || options.matcher === "correlation") return;
+  try {
+    options.xfeat = await ensureWeights(XFEAT, "xfeat");
+  } catch (err) {
+    postMessage({ kind: "warning", text: `the learned matcher's XFeat weights could not be loaded (${err.message || err}); ` +
+      "running the correlation matcher instead. Run scripts/models.sh where uavloc serve runs, then reload." });
+    options.matcher = "correlation";
+  }
 }
 
 onmessage = async (e) => {
   const m = e.data;
   if (m.kind === "forget") {
-    weights = null;
+    for (const k of Object.keys(held)) delete held[k];
     return;
   }
   if (m.kind === "weights") {
@@ -106,6 +122,7 @@ onmessage = async (e) => {
         throw new Error(`VGGT weights: ${err.message || err}`);
       }
     }
+    await withXfeat(options);
     const failed = await fetchTiles(m.sceneJson, m.files, m.base);
     options.descriptors = await descriptorStore.load();
     const page = await runScene(m.sceneJson, m.files, failed, options, (stage, share) => postMessage({ kind: "progress", stage, share }));

@@ -37,7 +37,7 @@ pub fn generated_suite(
     ablation: bool,
     site_removed: bool,
     base: &LocalizeOptions,
-) -> Result<(Value, Vec<Value>), SynthError> {
+) -> Result<SuiteOutput, SynthError> {
     let (mut cfgs, root) = if appearance {
         (appearance::appearance_suite(), cache.join("appearance"))
     } else {
@@ -62,7 +62,59 @@ pub fn generated_suite(
         json!({"table": group_tables(&run, &groups)})
     };
     summary["rows"] = json!(per_scene_json(&run));
-    Ok((summary, prepared_json(&run.prepared)))
+    Ok(SuiteOutput {
+        metrics: summary,
+        scenes: prepared_json(&run.prepared),
+        plots: suite_plots(&run).into(),
+    })
+}
+
+/// What a generated suite's run writes: bench.json's metrics and scenes, and its plots.
+pub struct SuiteOutput {
+    pub metrics: Value,
+    pub scenes: Vec<Value>,
+    pub plots: Vec<(&'static str, String)>,
+}
+
+/// `msr.svg`: each variant's MSR curve over every frame of its scenes, on one chart;
+/// `scenes.svg`: each variant's per-scene median position errors as a strip.
+pub fn suite_plots(run: &SuiteRun) -> [(&'static str, String); 2] {
+    let of = |k: usize| run.rows.iter().filter(move |r| r.variant == k);
+    let frames: Vec<Vec<Option<f64>>> = (0..run.variants.len())
+        .map(|k| {
+            of(k)
+                .filter_map(|r| r.score.as_ref())
+                .flat_map(|s| s.gpe_m.iter().copied())
+                .collect()
+        })
+        .collect();
+    let curves: Vec<(&str, &[Option<f64>])> = run
+        .variants
+        .iter()
+        .zip(&frames)
+        .map(|(v, f)| (v.name.as_str(), f.as_slice()))
+        .collect();
+    let strips: Vec<(&str, Vec<crate::plots::SceneError>)> = run
+        .variants
+        .iter()
+        .enumerate()
+        .map(|(k, v)| {
+            let scenes = of(k)
+                .map(|r| (r.scene.clone(), r.score.as_ref().and_then(median_gpe)))
+                .collect();
+            (v.name.as_str(), scenes)
+        })
+        .collect();
+    [
+        ("msr.svg", crate::plots::msr_chart(&curves)),
+        ("scenes.svg", crate::plots::scene_strip(&strips)),
+    ]
+}
+
+/// The median position error of a scene's localized frames.
+fn median_gpe(s: &metrics::SceneScore) -> Option<f64> {
+    let mut v: Vec<f64> = s.gpe_m.iter().flatten().copied().collect();
+    (!v.is_empty()).then(|| metrics::median(&mut v))
 }
 
 /// Prepares `cfgs` under `cache` (generated once, then cached), then reconstructs and localizes

@@ -156,9 +156,22 @@ pub fn confirm(
 /// them however well both correlate, and the checks cannot tell them apart either (both halves
 /// of the clip and the neighbouring tiles see the same repeating pattern).
 pub fn confidence(agreement: Option<f64>, peak: f64, margin: f64) -> f64 {
-    let ramp = |v: f64, lo: f64, hi: f64| ((v - lo) / (hi - lo)).clamp(0.0, 1.0);
-    let strength = ramp(peak, PEAK_UNSURE, PEAK_SURE);
-    agreement.unwrap_or(0.5) * (0.5 + 0.5 * strength) * ramp(margin, MARGIN_UNSURE, MARGIN_SURE)
+    agreement.unwrap_or(0.5) * (0.5 + 0.5 * strength(peak)) * distinctness(margin)
+}
+
+/// A place's best correlation ramped from `PEAK_UNSURE` (0) to `PEAK_SURE` (1).
+pub fn strength(peak: f64) -> f64 {
+    ramp(peak, PEAK_UNSURE, PEAK_SURE)
+}
+
+/// A place's margin over its best rival translation ramped from `MARGIN_UNSURE` (0) to
+/// `MARGIN_SURE` (1).
+pub fn distinctness(margin: f64) -> f64 {
+    ramp(margin, MARGIN_UNSURE, MARGIN_SURE)
+}
+
+fn ramp(v: f64, lo: f64, hi: f64) -> f64 {
+    ((v - lo) / (hi - lo)).clamp(0.0, 1.0)
 }
 
 #[cfg(test)]

@@ -1,5 +1,5 @@
-//! `uavloc serve`: the web app (`index.html`, `www/`, `pkg/`) and a scene folder under
-//! `/scene/`, on loopback by default. GET and HEAD only, no request bodies; files are streamed;
+//! `uavloc serve`: the web app (`index.html`, `www/`, `pkg/`), a scene folder under `/scene/`
+//! and the models folder (XFeat's weights) under `/models/`, on loopback by default. GET and HEAD only, no request bodies; files are streamed;
 //! slow or idle clients are timed out and connections are capped, so no client can hold the
 //! server. What may be served, to which `Host`, with which headers: [`site`].
 
@@ -51,6 +51,7 @@ type Body = BoxBody<Bytes, std::io::Error>;
 pub fn serve(
     app: &Path,
     scene: Option<&Path>,
+    models: Option<&Path>,
     host: &str,
     port: u16,
     limits: Limits,
@@ -67,7 +68,7 @@ pub fn serve(
             return Err(format!("{}: no {file} here; {hint}", app.display()));
         }
     }
-    let site = Arc::new(Site::new(app, scene, host)?);
+    let site = Arc::new(Site::new(app, scene, models, host)?);
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()

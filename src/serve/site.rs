@@ -4,20 +4,23 @@
 
 use std::path::{Path, PathBuf};
 
-/// The folders served: the app (`index.html`, `www/`, `pkg/`) and an optional scene folder under
-/// `/scene/`, both canonical (symlinks resolved), and the host name the server was bound to.
+/// The folders served: the app (`index.html`, `www/`, `pkg/`), an optional scene folder under
+/// `/scene/` and an optional models folder (the XFeat weights of `scripts/models.sh`) under
+/// `/models/`, all canonical (symlinks resolved), and the host name the server was bound to.
 #[derive(Clone, Debug)]
 pub struct Site {
     pub app: PathBuf,
     pub scene: Option<PathBuf>,
+    pub models: Option<PathBuf>,
     pub host: String,
 }
 
-/// Which folder a file came from: the app's files may run as the app; a scene's may not.
+/// Which folder a file came from: the app's files may run as the app; a scene's files and the
+/// models are data and may not.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Origin {
     App,
-    Scene,
+    Data,
 }
 
 /// A file that may be served: a regular file, canonical, inside its folder.
@@ -30,12 +33,18 @@ pub struct Served {
 
 impl Site {
     /// Canonicalises the folders, so that a symlink's target can be checked against them.
-    pub fn new(app: &Path, scene: Option<&Path>, host: &str) -> Result<Self, String> {
+    pub fn new(
+        app: &Path,
+        scene: Option<&Path>,
+        models: Option<&Path>,
+        host: &str,
+    ) -> Result<Self, String> {
         let canon =
             |p: &Path| std::fs::canonicalize(p).map_err(|e| format!("{}: {e}", p.display()));
         Ok(Self {
             app: canon(app)?,
             scene: scene.map(canon).transpose()?,
+            models: models.map(canon).transpose()?,
             host: host.to_string(),
         })
     }
@@ -72,7 +81,10 @@ impl Site {
             "index.html" if rest.is_empty() => Some((&self.app, Origin::App, segments)),
             "www" | "pkg" if !rest.is_empty() => Some((&self.app, Origin::App, segments)),
             "scene" if !rest.is_empty() => {
-                Some((self.scene.as_deref()?, Origin::Scene, rest.to_vec()))
+                Some((self.scene.as_deref()?, Origin::Data, rest.to_vec()))
+            }
+            "models" if !rest.is_empty() => {
+                Some((self.models.as_deref()?, Origin::Data, rest.to_vec()))
             }
             _ => None,
         }
@@ -147,7 +159,7 @@ pub fn mime(path: &Path) -> &'static str {
 /// them equal), plus what only a header can say: no framing.
 pub const APP_CSP: &str = "default-src 'self'; script-src 'self' 'wasm-unsafe-eval'; worker-src 'self'; style-src 'self'; img-src 'self' data: blob: https:; media-src 'self' blob:; connect-src 'self' https:; object-src 'none'; base-uri 'none'; form-action 'none'";
 
-/// The headers a served file gets, beside its length. A scene's files are data: they run
+/// The headers a served file gets, beside its length. A scene's files and the models are data: they run
 /// nothing on the app's origin (a sandboxing CSP), and its HTML, SVG and XML are downloads.
 pub fn headers(served: &Served) -> Vec<(&'static str, String)> {
     let mut h = vec![
@@ -166,7 +178,7 @@ pub fn headers(served: &Served) -> Vec<(&'static str, String)> {
                 format!("{APP_CSP}; frame-ancestors 'none'"),
             ));
         }
-        Origin::Scene => {
+        Origin::Data => {
             let active =
                 mime.starts_with("text/html") || mime.contains("svg") || mime.contains("xml");
             let ext = served
@@ -198,12 +210,18 @@ mod tests {
     /// An app folder and a scene folder with a file, a link inside and links out.
     fn site() -> (tempfile::TempDir, Site) {
         let dir = tempfile::tempdir().unwrap();
-        let (app, scene, outside) = (
+        let (app, scene, models, outside) = (
             dir.path().join("app"),
             dir.path().join("s"),
+            dir.path().join("models"),
             dir.path().join("secret.txt"),
         );
-        for d in [app.join("www"), app.join("pkg"), scene.join("xyz/19/1")] {
+        for d in [
+            app.join("www"),
+            app.join("pkg"),
+            scene.join("xyz/19/1"),
+            models.join("xfeat"),
+        ] {
             std::fs::create_dir_all(d).unwrap();
         }
         for f in [
@@ -212,6 +230,7 @@ mod tests {
             app.join("Cargo.toml"),
             scene.join("xyz/19/1/2.jpg"),
             scene.join("a b.jpg"),
+            models.join("xfeat/xfeat.pt"),
             outside.clone(),
         ] {
             std::fs::write(f, "x").unwrap();
@@ -219,7 +238,7 @@ mod tests {
         std::os::unix::fs::symlink(&outside, scene.join("linked.txt")).unwrap();
         std::os::unix::fs::symlink(dir.path(), scene.join("up")).unwrap();
         std::os::unix::fs::symlink(scene.join("a b.jpg"), scene.join("inside.jpg")).unwrap();
-        let site = Site::new(&app, Some(&scene), "127.0.0.1").unwrap();
+        let site = Site::new(&app, Some(&scene), Some(&models), "127.0.0.1").unwrap();
         (dir, site)
     }
 
@@ -241,6 +260,15 @@ mod tests {
             Some(PathBuf::from("s/xyz/19/1/2.jpg"))
         );
         assert_eq!(ok("/scene/a%20b.jpg"), Some(PathBuf::from("s/a b.jpg")));
+        assert_eq!(
+            ok("/models/xfeat/xfeat.pt"),
+            Some(PathBuf::from("models/xfeat/xfeat.pt"))
+        );
+        assert_eq!(
+            site.resolve("/models/xfeat/xfeat.pt").map(|s| s.origin),
+            Some(Origin::Data),
+            "weights are data, never the app"
+        );
         assert_eq!(
             ok("/scene/inside.jpg"),
             Some(PathBuf::from("s/a b.jpg")),
@@ -268,11 +296,16 @@ mod tests {
             "www/app.js",
             "//etc/passwd",
             "/scene/%zz",
+            "/models/",
+            "/models/xfeat",
+            "/models/../secret.txt",
+            "/models/xfeat/%2e%2e/%2e%2e/secret.txt",
         ] {
             assert_eq!(site.resolve(bad), None, "{bad}");
         }
-        let no_scene = Site::new(&site.app, None, "127.0.0.1").unwrap();
+        let no_scene = Site::new(&site.app, None, None, "127.0.0.1").unwrap();
         assert_eq!(no_scene.resolve("/scene/a%20b.jpg"), None);
+        assert_eq!(no_scene.resolve("/models/xfeat/xfeat.pt"), None);
     }
 
     #[test]
@@ -328,7 +361,7 @@ mod tests {
         };
         let get =
             |h: &[(&str, String)], k: &str| h.iter().find(|(n, _)| *n == k).map(|(_, v)| v.clone());
-        let page = headers(&s("evil.html", Origin::Scene));
+        let page = headers(&s("evil.html", Origin::Data));
         assert_eq!(
             get(&page, "Content-Disposition").as_deref(),
             Some("attachment")
@@ -342,12 +375,12 @@ mod tests {
                 .unwrap()
                 .contains("sandbox")
         );
-        let svg = headers(&s("x.SVG", Origin::Scene));
+        let svg = headers(&s("x.SVG", Origin::Data));
         assert_eq!(
             get(&svg, "Content-Disposition").as_deref(),
             Some("attachment")
         );
-        let jpg = headers(&s("f/001.jpg", Origin::Scene));
+        let jpg = headers(&s("f/001.jpg", Origin::Data));
         assert_eq!(get(&jpg, "Content-Type").as_deref(), Some("image/jpeg"));
         let app = headers(&s("index.html", Origin::App));
         assert!(

@@ -266,7 +266,8 @@ fn candidates(list: &[CandidateView], extent: &mut Option<BBox>) -> Result<Layer
         o.set_weight(if c.chosen { 4.0 } else { 1.5 });
         o.set_fill_opacity(if c.chosen { 0.08 } else { 0.03 });
         o.set_class_name(format!(
-            "uavloc-candidate{}",
+            "uavloc-candidate rank-{}{}",
+            c.rank,
             if c.chosen { " chosen" } else { "" }
         ));
         let b = latlng_bounds(&c.bounds);

@@ -4,7 +4,8 @@
 
 use super::vggt;
 use crate::geo::BBox;
-use crate::localize::{LocalizeOptions, Validation, overlay};
+use crate::localize::matcher::learned::Learned;
+use crate::localize::{LocalizeOptions, Matcher, Validation, confirm, overlay};
 use crate::pipeline::{self, Gallery, SceneRun};
 use crate::reconstruct::{AnyEngine, ClassicalEngine};
 use crate::result::LocResult;
@@ -45,11 +46,38 @@ struct RunOptions {
     top_k: Option<usize>,
     refine: Option<usize>,
     validation: Option<String>,
+    matcher: Option<String>,
 }
 
 impl RunOptions {
-    fn localize(&self) -> Result<LocalizeOptions, String> {
+    /// The localizer's options; `xfeat`, the bytes of XFeat's weights, builds the learned
+    /// matcher's network when `matcher` asks for it (on the CPU backend: the localizer reads its
+    /// tensors synchronously, which WebGPU in a page cannot).
+    fn localize(&self, xfeat: Option<Vec<u8>>) -> Result<LocalizeOptions, String> {
         let mut o = LocalizeOptions::default();
+        if let Some(m) = &self.matcher {
+            o.matcher = match m.as_str() {
+                "correlation" => Matcher::Correlation,
+                "learned" => Matcher::Learned,
+                "both" => Matcher::Both,
+                other => {
+                    return Err(format!(
+                        "options.matcher: {other:?} is not correlation|learned|both"
+                    ));
+                }
+            };
+        }
+        if o.matcher != Matcher::Correlation {
+            let bytes = xfeat.ok_or_else(|| {
+                format!(
+                    "options.matcher {:?}: options.xfeat (the bytes of xfeat.pt) is missing",
+                    self.matcher.as_deref().unwrap_or_default()
+                )
+            })?;
+            let (x, _) = crate::xfeat::XFeat::from_bytes(&bytes, "xfeat.pt", &crate::gpu::cpu())
+                .map_err(|e| format!("options.xfeat: {e}"))?;
+            o.learned = Some(std::sync::Arc::new(Learned::new(x)));
+        }
         if let Some(k) = self.top_k {
             o.top_k = k;
         }
@@ -76,11 +104,12 @@ impl RunOptions {
 
 /// Runs the pipeline on a scene: `files` maps each path of scene.json (and each fetched tile's
 /// URL) to its bytes, `failed` maps tiles that could not be fetched to why. `options`:
-/// `top_k`, `refine`, `validation`, and `engine` (`"classical"`, the default, or `"vggt"` with
+/// `top_k`, `refine`, `validation`, `matcher` (`"correlation"`, the default, `"learned"` or
+/// `"both"`, with `xfeat`, a Uint8Array of xfeat.pt), and `engine` (`"classical"`, the default, or `"vggt"` with
 /// `weights`, a Uint8Array of model.safetensors or model.pt, and optionally `vggt_config`, the
 /// text of its config.json; VGGT-1B by default).
 /// `progress(stage, share)` is called along the way. Returns what the page shows: `result`
-/// (uavloc-result/1), `geojson`, `metrics` (with ground truth), `candidates`, `bev`, `truth`,
+/// (uavloc-result/1), `geojson`, `metrics` and `plots` (with ground truth), `candidates`, `bev`, `truth`,
 /// `warnings`, the images `bev_png`, `overlay_png` and each candidate's `thumb`, and
 /// `descriptors`: the tile descriptors it computed (a Map like `options.descriptors`), for the
 /// page to keep. Descriptors in `options.descriptors` are not computed again.
@@ -92,14 +121,27 @@ pub async fn run_scene(
     options: JsValue,
     progress: Function,
 ) -> Result<JsValue, JsValue> {
-    let (known, options) = take_descriptors(&options).map_err(js_err)?;
+    let (known, options) = take(&options, "descriptors").map_err(js_err)?;
+    let known = if known.is_undefined() || known.is_null() {
+        Map::new()
+    } else {
+        known.dyn_into::<Map>().map_err(|_| {
+            js_err("options.descriptors: expected a Map from tile keys to Float32Array")
+        })?
+    };
+    let (xfeat, options) = take(&options, "xfeat").map_err(js_err)?;
+    let xfeat = match xfeat.dyn_ref::<Uint8Array>() {
+        Some(a) => Some(a.to_vec()),
+        None if xfeat.is_undefined() || xfeat.is_null() => None,
+        None => return Err(js_err("options.xfeat: expected a Uint8Array (xfeat.pt)")),
+    };
     let (choice, options) = vggt::choose(&options).map_err(js_err)?;
     let opts: RunOptions = if options.is_undefined() || options.is_null() {
         RunOptions::default()
     } else {
         serde_wasm_bindgen::from_value(options).map_err(|e| js_err(format!("options: {e}")))?
     };
-    let opts = opts.localize().map_err(js_err)?;
+    let opts = opts.localize(xfeat).map_err(js_err)?;
     let mut mem = Memory::default();
     files.for_each(&mut |v, k| {
         if let Some(k) = k.as_string() {
@@ -163,24 +205,15 @@ pub async fn run_scene(
     Ok(out)
 }
 
-/// Splits `options.descriptors` (a Map from [`crate::gallery::descriptor_key`] to a
-/// Float32Array: the page's cache) from the other options.
-fn take_descriptors(options: &JsValue) -> Result<(Map, JsValue), String> {
+/// Splits `options[key]` from the other options (a copy, for serde); `undefined` when absent.
+fn take(options: &JsValue, key: &str) -> Result<(JsValue, JsValue), String> {
     if !options.is_object() {
-        return Ok((Map::new(), options.clone()));
+        return Ok((JsValue::UNDEFINED, options.clone()));
     }
     let rest = js_sys::Object::assign(&js_sys::Object::new(), options.unchecked_ref());
-    let v = Reflect::get(&rest, &"descriptors".into())
-        .map_err(|_| "options.descriptors: unreadable".to_string())?;
-    let _ = Reflect::delete_property(&rest, &"descriptors".into());
-    let known = if v.is_undefined() || v.is_null() {
-        Map::new()
-    } else {
-        v.dyn_into::<Map>().map_err(|_| {
-            "options.descriptors: expected a Map from tile keys to Float32Array".to_string()
-        })?
-    };
-    Ok((known, rest.into()))
+    let v = Reflect::get(&rest, &key.into()).map_err(|_| format!("options.{key}: unreadable"))?;
+    let _ = Reflect::delete_property(&rest, &key.into());
+    Ok((v, rest.into()))
 }
 
 #[derive(Serialize)]
@@ -189,15 +222,39 @@ struct Page<'a> {
     geojson: serde_json::Value,
     csv: String,
     metrics: Option<serde_json::Value>,
+    /// With ground truth: the MSR curve and the error per frame (`crate::plots::run_plots`).
+    plots: Vec<Plot>,
     error: Option<&'a str>,
     warnings: &'a [String],
     confidence: Option<f64>,
     agreement: Option<f64>,
+    /// How the confidence was reached (`crate::localize::confirm::confidence`).
+    confidence_parts: Option<ConfidenceParts>,
     registered: usize,
     points: usize,
     truth: Vec<Truth>,
     candidates: Vec<CandidateView>,
     bev: Option<BevView>,
+}
+
+#[derive(Serialize)]
+struct ConfidenceParts {
+    /// The share of the clip's halves and the other covering tiles that agree.
+    agreement: Option<f64>,
+    peak: f64,
+    strength: f64,
+    margin: f64,
+    distinctness: f64,
+    /// The runner-up place's confidence, taken from the answer's.
+    rival: Option<f64>,
+    mosaic_lead: Option<f64>,
+}
+
+#[derive(Serialize)]
+struct Plot {
+    /// The file name it is exported under.
+    name: &'static str,
+    svg: String,
 }
 
 #[derive(Serialize)]
@@ -233,10 +290,17 @@ struct BevView {
 
 fn page(s: &LoadedScene, run: &SceneRun) -> Result<JsValue, JsValue> {
     let loc = run.localization.as_ref().ok();
-    let metrics = s.scene.ground_truth.as_ref().and_then(|_| {
-        crate::metrics::score(&s.scene, &s.footprints, &run.result, "result.json")
-            .ok()
-            .map(|m| crate::metrics::aggregate(&[m]))
+    let score = s.scene.ground_truth.as_ref().and_then(|_| {
+        crate::metrics::score(&s.scene, &s.footprints, &run.result, "result.json").ok()
+    });
+    let metrics = score
+        .as_ref()
+        .map(|m| crate::metrics::aggregate(std::slice::from_ref(m)));
+    let plots = score.as_ref().map_or(Vec::new(), |m| {
+        crate::plots::run_plots(m)
+            .into_iter()
+            .map(|(name, svg)| Plot { name, svg })
+            .collect()
     });
     let truth_fp = s
         .scene
@@ -275,10 +339,20 @@ fn page(s: &LoadedScene, run: &SceneRun) -> Result<JsValue, JsValue> {
         geojson: pipeline::geojson(&run.result),
         csv: pipeline::csv(&run.result),
         metrics,
+        plots,
         error: run.localization.as_ref().err().map(String::as_str),
         warnings: &run.warnings,
         confidence: loc.map(|l| l.confidence),
         agreement: loc.and_then(|l| l.agreement),
+        confidence_parts: loc.map(|l| ConfidenceParts {
+            agreement: l.agreement,
+            peak: l.peak,
+            strength: confirm::strength(l.peak),
+            margin: l.margin,
+            distinctness: confirm::distinctness(l.margin),
+            rival: l.rival,
+            mosaic_lead: l.mosaic_lead,
+        }),
         registered: run.reconstruction.registered().len(),
         points: run.reconstruction.points.len(),
         truth: s.scene.ground_truth.as_ref().map_or(Vec::new(), |g| {

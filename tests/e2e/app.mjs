@@ -86,6 +86,26 @@ try {
   console.log(`e2e: stage bar: ${bar.join(" → ")}`);
   const order = ["reconstruct", "ground", "BEV", "retrieval", "alignment", "validation", "confirmation", "pose"];
   if (bar.join() !== order.join()) fail(`expected the stage bar ${order.join(" → ")}, found ${bar.join(" → ")}`);
+  // The plots: the MSR curve at its 49 thresholds, a dot per localized frame in both error
+  // panels, and an export button each.
+  const localized = Number((metrics.find((m) => m.startsWith("frames localized")) || "").match(/(\d+) \//)?.[1]);
+  const msrPoints = await page.$$eval("#plots svg.msr polyline.series", (l) => l.map((e) => e.getAttribute("points").trim().split(/\s+/).length));
+  const gpeDots = await page.$$eval("#plots svg.frame-errors circle.gpe", (l) => l.length);
+  const heDots = await page.$$eval("#plots svg.frame-errors circle.he", (l) => l.length);
+  const plotExports = await page.$$eval("#export-plots button", (l) => l.map((b) => b.textContent));
+  console.log(`e2e: plots: MSR curve points ${msrPoints.join(", ")}; ${gpeDots} position and ${heDots} heading dots for ${localized} localized frames; exports ${plotExports.join(", ")}`);
+  if (msrPoints.length !== 1 || msrPoints[0] !== 49) fail(`expected one MSR curve of 49 points, found ${msrPoints.join(", ") || "none"}`);
+  if (!(localized > 0) || gpeDots !== localized || heDots !== localized) fail(`expected ${localized} dots in each error panel, found ${gpeDots} and ${heDots}`);
+  if (plotExports.join() !== "msr.svg,errors.svg") fail(`expected exports msr.svg, errors.svg, found ${plotExports.join(", ")}`);
+  // The confidence's parts, and a candidate's footprint highlighted while its row is hovered.
+  const parts = await page.$$eval("#confidence tr", (l) => l.length);
+  if (parts !== 5) fail(`expected 5 rows in the confidence table, found ${parts}`);
+  const listed = await page.$$eval("#candidates li", (l) => l.length);
+  if (listed !== 10) fail(`expected all 10 candidates listed, found ${listed}`);
+  await page.hover("#candidates li:nth-child(2)");
+  const hovered = await page.$$eval(".uavloc-candidate.hover", (l) => l.map((e) => [...e.classList].find((c) => c.startsWith("rank-"))));
+  const rank = await page.$eval("#candidates li:nth-child(2)", (e) => e.dataset.rank);
+  if (hovered.length !== 1 || hovered[0] !== `rank-${rank}`) fail(`hovering candidate ${rank} highlighted ${hovered.join(", ") || "nothing"}`);
   mkdirSync(dirname(shot), { recursive: true });
   await page.screenshot({ path: shot, fullPage: true });
   console.log(`e2e: screenshot ${shot}`);
