@@ -473,6 +473,12 @@ async function main() {
     if (e.target.files[0]) await setOrtho(e.target.files[0]);
   }));
   $("ortho-clear").addEventListener("click", clearOrtho);
+  // Choosing the learned matcher loads XFeat's weights at once (a run would otherwise wait).
+  $("matcher").addEventListener("change", () => {
+    if ($("matcher").value === "correlation") return;
+    if (!worker) newWorker();
+    worker.postMessage({ kind: "weights", model: "xfeat" });
+  });
   setupVggt({
     post: (m) => {
       if (!worker) newWorker();

@@ -64,7 +64,7 @@ async function fetchTiles(sceneJson, files, base) {
 const held = {};
 
 // XFeat's weights as `uavloc serve` serves them (scripts/models.sh puts them in the models folder).
-const XFEAT = { url: "models/xfeat/xfeat.pt" };
+const XFEAT = { url: new URL("../models/xfeat/xfeat.pt", self.location.href).href };
 
 function ensureWeights(source, model = "vggt") {
   const key = weightsStore.storageKey(source);
@@ -99,6 +99,10 @@ onmessage = async (e) => {
   const m = e.data;
   if (m.kind === "forget") {
     for (const k of Object.keys(held)) delete held[k];
+    return;
+  }
+  if (m.kind === "weights" && m.model === "xfeat") {
+    await withXfeat({ matcher: "learned" });
     return;
   }
   if (m.kind === "weights") {

@@ -2,7 +2,8 @@
 // (playwright-core driving /usr/bin/chromium), runs the demo, waits for the trajectory and checks
 // the page; draws a search area on the map; then feeds it a video it cannot decode, too many
 // images and an image over the size limit, and checks that it says so and stays usable;
-// then runs the demo with the VGGT engine on the vggt-tiny fixture's weights (served under
+// then chooses the learned matcher (XFeat's weights from /models/, twice: downloaded, then from
+// browser storage); then runs the demo with the VGGT engine on the vggt-tiny fixture's weights (served under
 // /scene/vggt-tiny/), loads them again from browser storage, forgets them, and asks for a URL
 // that answers 404; last, in a browser without WebGPU, runs it on the CPU fallback.
 // Usage: node tests/e2e/app.mjs UAVLOC_BIN SCENE_DIR SCREENSHOT.png
@@ -125,6 +126,7 @@ try {
   if (!/cannot decode|could not open/.test(msg)) fail(`unclear message for a broken video: ${msg}`);
   if (await page.isDisabled("#demo")) fail("the demo button is disabled after a bad upload");
   await uploadLimits(page);
+  await learnedWeights(page);
   await vggtRun(page);
   const real = consoleErrors.filter((e) => !e.includes("favicon"));
   if (real.length) console.log(`e2e: console errors: ${real.join(" | ")}`);
@@ -136,6 +138,22 @@ try {
   server.kill();
 }
 console.log(process.exitCode ? "e2e: FAILED" : "e2e: passed");
+
+// Choosing the learned matcher loads XFeat's weights from uavloc serve's /models/, and after a
+// reload from browser storage. (A run with it takes minutes on the CPU backend in the page: it is
+// not run here.)
+async function learnedWeights(page) {
+  for (const from of ["download", "browser storage"]) {
+    await page.selectOption("#matcher", "learned");
+    const text = await page.waitForFunction(() => [...document.querySelectorAll("#messages li")]
+      .map((m) => m.textContent).find((t) => t.startsWith("XFeat weights")), null, { timeout: 60000 })
+      .then((h) => h.jsonValue()).catch(() => "");
+    console.log(`e2e: learned matcher: "${text}"`);
+    if (!text.endsWith(`from ${from}`)) fail(`expected XFeat's weights from ${from}, found "${text}"`);
+    await page.reload();
+    await page.waitForFunction(() => document.getElementById("device").textContent.includes("uavloc"));
+  }
+}
 
 // The page marks the end of a run on <body data-run="finished|failed">; a timeout says where
 // the run stood.
