@@ -10,6 +10,18 @@ use crate::{gpu, metrics, result::LocResult, scene::Scene};
 use serde::Serialize;
 use wasm_bindgen::prelude::*;
 
+/// Splits `options[key]` from the other options (a copy, for serde); `undefined` when absent.
+pub(crate) fn take(options: &JsValue, key: &str) -> Result<(JsValue, JsValue), String> {
+    if !options.is_object() {
+        return Ok((JsValue::UNDEFINED, options.clone()));
+    }
+    let rest = js_sys::Object::assign(&js_sys::Object::new(), options.unchecked_ref());
+    let v = js_sys::Reflect::get(&rest, &key.into())
+        .map_err(|_| format!("options.{key}: unreadable"))?;
+    let _ = js_sys::Reflect::delete_property(&rest, &key.into());
+    Ok((v, rest.into()))
+}
+
 #[wasm_bindgen(start)]
 pub fn start() {
     console_error_panic_hook::set_once();

@@ -121,7 +121,7 @@ pub async fn run_scene(
     options: JsValue,
     progress: Function,
 ) -> Result<JsValue, JsValue> {
-    let (known, options) = take(&options, "descriptors").map_err(js_err)?;
+    let (known, options) = super::take(&options, "descriptors").map_err(js_err)?;
     let known = if known.is_undefined() || known.is_null() {
         Map::new()
     } else {
@@ -129,7 +129,7 @@ pub async fn run_scene(
             js_err("options.descriptors: expected a Map from tile keys to Float32Array")
         })?
     };
-    let (xfeat, options) = take(&options, "xfeat").map_err(js_err)?;
+    let (xfeat, options) = super::take(&options, "xfeat").map_err(js_err)?;
     let xfeat = match xfeat.dyn_ref::<Uint8Array>() {
         Some(a) => Some(a.to_vec()),
         None if xfeat.is_undefined() || xfeat.is_null() => None,
@@ -203,17 +203,6 @@ pub async fn run_scene(
     }
     Reflect::set(&out, &"descriptors".into(), &computed)?;
     Ok(out)
-}
-
-/// Splits `options[key]` from the other options (a copy, for serde); `undefined` when absent.
-fn take(options: &JsValue, key: &str) -> Result<(JsValue, JsValue), String> {
-    if !options.is_object() {
-        return Ok((JsValue::UNDEFINED, options.clone()));
-    }
-    let rest = js_sys::Object::assign(&js_sys::Object::new(), options.unchecked_ref());
-    let v = Reflect::get(&rest, &key.into()).map_err(|_| format!("options.{key}: unreadable"))?;
-    let _ = Reflect::delete_property(&rest, &key.into());
-    Ok((v, rest.into()))
 }
 
 #[derive(Serialize)]

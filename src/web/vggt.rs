@@ -25,16 +25,9 @@ pub fn choose(options: &JsValue) -> Result<(Choice, JsValue), String> {
     if !options.is_object() {
         return Ok((Choice::Classical, options.clone()));
     }
-    let rest: Object = Object::assign(&Object::new(), options.unchecked_ref());
-    let take = |k: &str| -> Result<JsValue, String> {
-        let v = Reflect::get(&rest, &k.into()).map_err(|_| format!("options.{k}: unreadable"))?;
-        Reflect::delete_property(&rest, &k.into())
-            .map_err(|_| format!("options.{k}: unreadable"))?;
-        Ok(v)
-    };
-    let engine = take("engine")?;
-    let weights = take("weights")?;
-    let config = take("vggt_config")?;
+    let (engine, rest) = super::take(options, "engine")?;
+    let (weights, rest) = super::take(&rest, "weights")?;
+    let (config, rest) = super::take(&rest, "vggt_config")?;
     let choice = match engine.as_string().as_deref() {
         None if engine.is_undefined() || engine.is_null() => Choice::Classical,
         Some("classical") => Choice::Classical,
@@ -61,7 +54,7 @@ pub fn choose(options: &JsValue) -> Result<(Choice, JsValue), String> {
             ));
         }
     };
-    Ok((choice, rest.into()))
+    Ok((choice, rest))
 }
 
 /// The engine last built, with what it was built from.
