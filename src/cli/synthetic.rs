@@ -1,0 +1,126 @@
+//! `uavloc synth`: a synthetic scene from its options.
+
+use super::*;
+
+#[derive(clap::Args)]
+pub(super) struct Args {
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Output folder (created).
+    #[arg(long)]
+    out: PathBuf,
+    #[arg(long, value_enum, default_value_t = Trajectory::Orbit)]
+    trajectory: Trajectory,
+    #[arg(long, default_value_t = 16)]
+    frames: usize,
+    #[arg(long, default_value_t = 640)]
+    width: u32,
+    #[arg(long, default_value_t = 480)]
+    height: u32,
+    #[arg(long, default_value_t = 60.0)]
+    hfov: f64,
+    /// Latitude and longitude of the world's centre.
+    #[arg(long, default_value_t = 30.52151, allow_negative_numbers = true)]
+    lat: f64,
+    #[arg(long, default_value_t = 114.35712, allow_negative_numbers = true)]
+    lon: f64,
+    /// World side (m) and cell size (m).
+    #[arg(long, default_value_t = 600.0)]
+    size: f64,
+    #[arg(long, default_value_t = 0.25)]
+    cell: f64,
+    /// Altitude at the first and last frame (m).
+    #[arg(long, default_value_t = 250.0)]
+    alt_start: f64,
+    #[arg(long, default_value_t = 120.0)]
+    alt_end: f64,
+    /// Distractor worlds (other seeds) added to the gallery.
+    #[arg(long, default_value_t = 1)]
+    distractors: usize,
+    /// UAV image noise (grey levels), blur (px), exposure jitter (stops).
+    #[arg(long, default_value_t = 0.0)]
+    noise: f64,
+    #[arg(long, default_value_t = 0.0)]
+    blur: f32,
+    #[arg(long, default_value_t = 0.0)]
+    exposure: f64,
+    /// Skip the XYZ pyramid.
+    #[arg(long)]
+    no_xyz: bool,
+    /// Also write the world as one UTM orthophoto (ortho.tif, a GeoTIFF) and
+    /// scene-geotiff.json, whose gallery is cut from it.
+    #[arg(long)]
+    geotiff: bool,
+    #[command(flatten)]
+    look: LookArgs,
+}
+
+pub(super) fn run(a: Args) -> Result<()> {
+    let Args {
+        seed,
+        out,
+        trajectory,
+        frames,
+        width,
+        height,
+        hfov,
+        lat,
+        lon,
+        size,
+        cell,
+        alt_start,
+        alt_end,
+        distractors,
+        noise,
+        blur,
+        exposure,
+        no_xyz,
+        geotiff,
+        look,
+    } = a;
+    let cfg = look.apply(SynthConfig {
+        seed,
+        trajectory,
+        frames,
+        width,
+        height,
+        hfov_deg: hfov,
+        lat,
+        lon,
+        size_m: size,
+        cell_m: cell,
+        alt_start_m: alt_start,
+        alt_end_m: alt_end,
+        distractors,
+        noise,
+        blur_px: blur,
+        exposure_stops: exposure,
+        xyz: !no_xyz,
+        geotiff,
+        ..SynthConfig::default()
+    });
+    let t = web_time::Instant::now();
+    let s = synth::generate(&cfg, &out)?;
+    let stages: Vec<String> = s
+        .timings
+        .iter()
+        .map(|(n, t)| format!("{n} {t:.2} s"))
+        .collect();
+    println!(
+        "{}: scene {:?}, {} frames, {} gallery tiles, true tile {} ({:.2} s: {})",
+        out.display(),
+        s.scene.name,
+        s.scene.frames.len(),
+        match &s.scene.gallery {
+            scene::Gallery::Tiles { tiles } => tiles.len(),
+            scene::Gallery::Xyz(_) | scene::Gallery::Geotiff(_) => 0,
+        },
+        s.scene
+            .ground_truth
+            .as_ref()
+            .map_or("-", |g| g.tile_id.as_str()),
+        t.elapsed().as_secs_f64(),
+        stages.join(", "),
+    );
+    Ok(())
+}
