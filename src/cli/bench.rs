@@ -1,6 +1,7 @@
 //! `uavloc bench`: the generated suites, the gallery-size sweep and the real datasets' listings.
 
 use super::*;
+use crate::bench::report::SuiteOutput;
 
 #[derive(clap::Args)]
 pub(super) struct Args {
@@ -73,9 +74,11 @@ pub(super) fn run(a: Args) -> Result<()> {
         bail!("--refine {refine}: at most 3 iterations");
     }
     let started = web_time::Instant::now();
-    let mut summary = serde_json::Value::Null;
-    let mut plots = Vec::new();
-    let scenes: Vec<serde_json::Value> = match suite {
+    let SuiteOutput {
+        metrics: summary,
+        scenes,
+        plots,
+    } = match suite {
         Suite::Standard | Suite::Appearance => {
             let mut base = LocalizeOptions {
                 refine,
@@ -94,7 +97,7 @@ pub(super) fn run(a: Args) -> Result<()> {
                 Splits::Test => Some(crate::bench::appearance::Split::Test),
             };
             let appearance = matches!(suite, Suite::Appearance);
-            let suite = crate::bench::report::generated_suite(
+            crate::bench::report::generated_suite(
                 appearance,
                 &cache,
                 split,
@@ -102,99 +105,10 @@ pub(super) fn run(a: Args) -> Result<()> {
                 ablation,
                 site_removed,
                 &base,
-            )?;
-            summary = suite.metrics;
-            plots = suite.plots;
-            suite.scenes
+            )?
         }
-        Suite::GallerySize => {
-            let cfg = crate::bench::gallery_size_config();
-            let root = cache.join("gallery-size");
-            let mut log = |p: &crate::bench::Prepared| {
-                let how = if p.cached { "cached" } else { "generated" };
-                println!("  {:<28} {how} in {:.2} s", p.name, p.seconds);
-            };
-            let p = crate::bench::prepare(&root, &[cfg], &mut log)?;
-            let g = crate::bench::gallery_size(
-                &p[0].dir,
-                &[25, 50, 100, 201],
-                3,
-                &LocalizeOptions {
-                    refine,
-                    ..LocalizeOptions::default()
-                },
-            )
-            .map_err(anyhow::Error::msg)?;
-            println!(
-                "reconstruction {:.2} s; descriptors of {} tiles {:.2} s ({:.1} ms a tile, apart)",
-                g.reconstruct_s,
-                g.gallery_tiles,
-                g.descriptors_s,
-                1e3 * g.descriptors_s / g.gallery_tiles as f64
-            );
-            println!("tiles  localize  retrieval  whole (with reconstruction)  R@1  GPE med");
-            let mut rows = Vec::new();
-            for r in &g.rows {
-                let m = r
-                    .score
-                    .as_ref()
-                    .map(|s| metrics::aggregate(std::slice::from_ref(s)));
-                let gpe = m.as_ref().and_then(|m| m["gpe_m"]["median"].as_f64());
-                println!(
-                    "{:>5} {:>8.2} s {:>7.0} ms {:>10.2} s {:>21} {:>8}",
-                    r.tiles,
-                    r.localize_s,
-                    1e3 * r.retrieval_s,
-                    g.reconstruct_s + r.localize_s,
-                    m.as_ref().map_or("—".into(), |m| m["r@1"].to_string()),
-                    gpe.map_or("—".into(), |x| format!("{x:.2} m"))
-                );
-                rows.push(serde_json::json!({"tiles": r.tiles, "localize_s": r.localize_s, "retrieval_s": r.retrieval_s, "score": m}));
-            }
-            let (a, b) = (g.rows.first(), g.rows.last());
-            let slope = |f: &dyn Fn(&crate::bench::SizeRow) -> f64| {
-                a.zip(b)
-                    .filter(|(a, b)| b.tiles > a.tiles)
-                    .map(|(a, b)| 1e3 * (f(b) - f(a)) / (b.tiles - a.tiles) as f64)
-            };
-            let per_tile_ms = slope(&|r| r.localize_s);
-            let retrieval_per_tile_ms = slope(&|r| r.retrieval_s);
-            if let (Some(ms), Some(rms)) = (per_tile_ms, retrieval_per_tile_ms) {
-                println!(
-                    "each extra tile at query time: {ms:.2} ms of localize ({rms:.2} ms of retrieval; the rest is alignment, which varies with the tiles in the top K)"
-                );
-            }
-            summary = serde_json::json!({
-                "reconstruct_s": g.reconstruct_s, "descriptors_s": g.descriptors_s,
-                "gallery_tiles": g.gallery_tiles, "per_tile_ms": per_tile_ms,
-                "retrieval_per_tile_ms": retrieval_per_tile_ms, "rows": rows,
-            });
-            p.into_iter()
-                .map(|p| serde_json::json!({"name": p.name, "dir": p.dir, "seconds": p.seconds, "cached": p.cached}))
-                .collect()
-        }
-        Suite::University1652 | Suite::Sues200 => {
-            let Some(root) = data else {
-                bail!("--data DIR is needed for the {suite:?} suite")
-            };
-            let set = match suite {
-                Suite::Sues200 => crate::datasets::sues200(&root, height, clip)?,
-                _ => crate::datasets::university1652(&root, clip)?,
-            };
-            println!(
-                "{}: {} clips, {} gallery images",
-                set.name,
-                set.queries.len(),
-                set.gallery.len()
-            );
-            println!(
-                "  (no GPS or tile geography in this dataset: the clips are listed, not localized)"
-            );
-            set.queries
-                .iter()
-                .map(|q| serde_json::json!({"id": q.id, "frames": q.frames.len()}))
-                .collect()
-        }
+        Suite::GallerySize => gallery_size(&cache, refine)?,
+        Suite::University1652 | Suite::Sues200 => datasets(suite, data, height, clip)?,
     };
     std::fs::create_dir_all(&out).with_context(|| out.display().to_string())?;
     let report = serde_json::json!({
@@ -214,4 +128,101 @@ pub(super) fn run(a: Args) -> Result<()> {
         println!("wrote {}", out.join(name).display());
     }
     Ok(())
+}
+
+/// One suite scene against 25–201 tiles: the query time per tile.
+fn gallery_size(cache: &std::path::Path, refine: usize) -> Result<SuiteOutput> {
+    let cfg = crate::bench::gallery_size_config();
+    let root = cache.join("gallery-size");
+    let mut log = |p: &crate::bench::Prepared| {
+        let how = if p.cached { "cached" } else { "generated" };
+        println!("  {:<28} {how} in {:.2} s", p.name, p.seconds);
+    };
+    let p = crate::bench::prepare(&root, &[cfg], &mut log)?;
+    let g = crate::bench::gallery_size(
+        &p[0].dir,
+        &[25, 50, 100, 201],
+        3,
+        &LocalizeOptions {
+            refine,
+            ..LocalizeOptions::default()
+        },
+    )
+    .map_err(anyhow::Error::msg)?;
+    println!(
+        "reconstruction {:.2} s; descriptors of {} tiles {:.2} s ({:.1} ms a tile, apart)",
+        g.reconstruct_s,
+        g.gallery_tiles,
+        g.descriptors_s,
+        1e3 * g.descriptors_s / g.gallery_tiles as f64
+    );
+    println!("tiles  localize  retrieval  whole (with reconstruction)  R@1  GPE med");
+    let mut rows = Vec::new();
+    for r in &g.rows {
+        let m = r
+            .score
+            .as_ref()
+            .map(|s| metrics::aggregate(std::slice::from_ref(s)));
+        let gpe = m.as_ref().and_then(|m| m["gpe_m"]["median"].as_f64());
+        println!(
+            "{:>5} {:>8.2} s {:>7.0} ms {:>10.2} s {:>21} {:>8}",
+            r.tiles,
+            r.localize_s,
+            1e3 * r.retrieval_s,
+            g.reconstruct_s + r.localize_s,
+            m.as_ref().map_or("—".into(), |m| m["r@1"].to_string()),
+            gpe.map_or("—".into(), |x| format!("{x:.2} m"))
+        );
+        rows.push(serde_json::json!({"tiles": r.tiles, "localize_s": r.localize_s, "retrieval_s": r.retrieval_s, "score": m}));
+    }
+    let (a, b) = (g.rows.first(), g.rows.last());
+    let slope = |f: &dyn Fn(&crate::bench::SizeRow) -> f64| {
+        a.zip(b)
+            .filter(|(a, b)| b.tiles > a.tiles)
+            .map(|(a, b)| 1e3 * (f(b) - f(a)) / (b.tiles - a.tiles) as f64)
+    };
+    let per_tile_ms = slope(&|r| r.localize_s);
+    let retrieval_per_tile_ms = slope(&|r| r.retrieval_s);
+    if let (Some(ms), Some(rms)) = (per_tile_ms, retrieval_per_tile_ms) {
+        println!(
+            "each extra tile at query time: {ms:.2} ms of localize ({rms:.2} ms of retrieval; the rest is alignment, which varies with the tiles in the top K)"
+        );
+    }
+    let metrics = serde_json::json!({
+        "reconstruct_s": g.reconstruct_s, "descriptors_s": g.descriptors_s,
+        "gallery_tiles": g.gallery_tiles, "per_tile_ms": per_tile_ms,
+        "retrieval_per_tile_ms": retrieval_per_tile_ms, "rows": rows,
+    });
+    Ok(SuiteOutput {
+        metrics,
+        scenes: crate::bench::report::prepared_json(&p),
+        plots: Vec::new(),
+    })
+}
+
+/// The clips of University-1652 or SUES-200 under `data` (listed: no tile geography).
+fn datasets(suite: Suite, data: Option<PathBuf>, height: u32, clip: usize) -> Result<SuiteOutput> {
+    let Some(root) = data else {
+        bail!("--data DIR is needed for the {suite:?} suite")
+    };
+    let set = match suite {
+        Suite::Sues200 => crate::datasets::sues200(&root, height, clip)?,
+        _ => crate::datasets::university1652(&root, clip)?,
+    };
+    println!(
+        "{}: {} clips, {} gallery images",
+        set.name,
+        set.queries.len(),
+        set.gallery.len()
+    );
+    println!("  (no GPS or tile geography in this dataset: the clips are listed, not localized)");
+    Ok(SuiteOutput {
+        metrics: serde_json::Value::Null,
+        scenes: set
+            .queries
+            .iter()
+            .map(|q| serde_json::json!({"id": q.id, "frames": q.frames.len()}))
+            .collect(),
+        plots: Vec::new(),
+    })
 }
