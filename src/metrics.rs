@@ -80,6 +80,14 @@ pub struct SceneScore {
     pub he_deg: Vec<Option<f64>>,
 }
 
+impl SceneScore {
+    /// The median position error of the localized frames; `None` when none is.
+    pub fn median_gpe_m(&self) -> Option<f64> {
+        let mut v: Vec<f64> = self.gpe_m.iter().flatten().copied().collect();
+        (!v.is_empty()).then(|| median(&mut v))
+    }
+}
+
 /// Scores a result against its scene's ground truth; `footprints` are the gallery's candidates.
 pub fn score(
     scene: &Scene,

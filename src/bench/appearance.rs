@@ -218,12 +218,10 @@ pub struct Answer {
 
 /// Right when the scene's median position error is within [`NEAR_M`].
 pub fn answer(row: &SceneRow, grid: Option<&StreetGrid>) -> Answer {
-    let mut gpe: Vec<f64> = row
+    let med = row
         .score
         .as_ref()
-        .map(|s| s.gpe_m.iter().flatten().copied().collect())
-        .unwrap_or_default();
-    let med = (!gpe.is_empty()).then(|| crate::metrics::median(&mut gpe));
+        .and_then(crate::metrics::SceneScore::median_gpe_m);
     let right = med.is_some_and(|m| m <= NEAR_M);
     Answer {
         scene: row.scene.clone(),

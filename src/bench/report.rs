@@ -100,7 +100,12 @@ pub fn suite_plots(run: &SuiteRun) -> [(&'static str, String); 2] {
         .enumerate()
         .map(|(k, v)| {
             let scenes = of(k)
-                .map(|r| (r.scene.clone(), r.score.as_ref().and_then(median_gpe)))
+                .map(|r| {
+                    (
+                        r.scene.clone(),
+                        r.score.as_ref().and_then(metrics::SceneScore::median_gpe_m),
+                    )
+                })
                 .collect();
             (v.name.as_str(), scenes)
         })
@@ -109,12 +114,6 @@ pub fn suite_plots(run: &SuiteRun) -> [(&'static str, String); 2] {
         ("msr.svg", crate::plots::msr_chart(&curves)),
         ("scenes.svg", crate::plots::scene_strip(&strips)),
     ]
-}
-
-/// The median position error of a scene's localized frames.
-fn median_gpe(s: &metrics::SceneScore) -> Option<f64> {
-    let mut v: Vec<f64> = s.gpe_m.iter().flatten().copied().collect();
-    (!v.is_empty()).then(|| metrics::median(&mut v))
 }
 
 /// Prepares `cfgs` under `cache` (generated once, then cached), then reconstructs and localizes
