@@ -316,7 +316,7 @@ pub fn localize(
     let frame = first.frame;
     cancel(progress("retrieval", 0.25))?;
     let Retrieved {
-        queries,
+        scales,
         per_altitude,
         mut best,
     } = retrieve(&first, h, cell, tiles, descriptors, o, evidence)?;
@@ -367,8 +367,7 @@ pub fn localize(
                 };
                 let ranked: Vec<(usize, f64)> =
                     top.iter().take(ranked).map(|&i| (i, best[i].1)).collect();
-                let ms: Vec<f64> = queries.iter().map(|q| q.0).collect();
-                first_round_jobs(&per_altitude, &ms, &ranked, each)
+                first_round_jobs(&per_altitude, &scales, &ranked, each)
             }
         };
         let towards = north_up.as_ref().map_or(forward, |n| n.0.frame.north);
@@ -543,8 +542,8 @@ pub fn localize(
 
 /// Retrieval under each altitude hypothesis (metres per local unit = altitude / height).
 struct Retrieved {
-    /// Per hypothesis: metres per local unit and the BEV's query descriptors.
-    queries: Vec<(f64, Vec<Vec<f32>>)>,
+    /// Per hypothesis: metres per local unit.
+    scales: Vec<f64>,
     /// Per tile and hypothesis: the similarity and the scale it implies.
     per_altitude: Vec<Vec<(f32, f64)>>,
     /// Per tile: the best over every hypothesis (its similarity the engine's, when it ranks).
@@ -607,7 +606,7 @@ fn retrieve(
         }
     }
     Ok(Retrieved {
-        queries,
+        scales: queries.iter().map(|q| q.0).collect(),
         per_altitude,
         best,
     })
