@@ -97,7 +97,7 @@ pub fn wgpu_native() -> Result<WgpuDevice, String> {
 pub async fn selftest(device: &Device) -> Result<Vec<f32>, String> {
     let x: Vec<f32> = (0..24).map(|i| i as f32 / 4.0).collect();
     let t = Tensor::<3>::from_data(TensorData::new(x, [2, 3, 4]), device);
-    let pooled = crate::retrieve::gem(t.clone(), crate::retrieve::GEM_P);
+    let pooled = crate::retrieve::gem_tensor(t.clone(), crate::retrieve::GEM_P);
     let gram = pooled.clone().matmul(pooled.transpose());
     let data = Tensor::cat(vec![gram.reshape([4]), t.sum().reshape([1])], 0)
         .into_data_async()

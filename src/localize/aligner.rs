@@ -78,7 +78,7 @@ pub(super) fn first_round_jobs(
     altitude_ms: &[f64],
     ranked: &[(usize, f64)],
     each: usize,
-) -> Vec<(usize, f64)> {
+) -> Vec<Job> {
     let mut pairs: Vec<(usize, usize)> = Vec::new();
     for &(i, m) in ranked {
         let mut alts: Vec<usize> = (0..altitude_ms.len()).collect();
@@ -100,22 +100,22 @@ pub(super) fn first_round_jobs(
     }
     pairs
         .into_iter()
-        .map(|(i, a)| (i, per_altitude[i][a].1))
+        .map(|(i, a)| Job {
+            tile: i,
+            meters_per_unit: per_altitude[i][a].1,
+        })
         .collect()
 }
 
-/// Draws the BEV for one candidate under the metres-per-unit hypothesis `m` (at the tile pixels
-/// per BEV cell that the first BEV's `cell` gives, two tile sides across), upsamples it to the
-/// matcher's working resolution and aligns it with the tile shrunk as much; the alignment is
-/// in full tile pixels. An `earlier` alignment of the tile (with the frame of its BEV) starts
-/// the matcher from there as well.
-#[allow(clippy::too_many_arguments)]
-/// Aligns candidates with the configured matcher, keeping the learned features it computed:
-/// a tile's are the same for every altitude hypothesis, a BEV's for every tile.
+/// Aligns candidate tiles of the gallery with the clip's ground (`gw`) by the configured
+/// matcher, keeping the learned features it computed: a tile's are the same for every altitude
+/// hypothesis, a BEV's for every tile.
 pub(super) struct Aligner<'a> {
+    gw: &'a Groundwork,
+    tiles: &'a [GalleryTile],
     matcher: Matcher,
     learned: Option<&'a matcher::learned::Learned>,
-    tiles: Features<(usize, u32)>,
+    tile_features: Features<(usize, u32)>,
     bevs: Features<(usize, usize, u64, u32, [u64; 3])>,
 }
 
@@ -138,11 +138,17 @@ fn cached<K: std::hash::Hash + Eq + Clone>(
 }
 
 impl<'a> Aligner<'a> {
-    pub(super) fn new(o: &'a LocalizeOptions) -> Self {
+    pub(super) fn new(
+        o: &'a LocalizeOptions,
+        gw: &'a Groundwork,
+        tiles: &'a [GalleryTile],
+    ) -> Self {
         Self {
+            gw,
+            tiles,
             matcher: o.matcher,
             learned: o.learned.as_deref(),
-            tiles: Default::default(),
+            tile_features: Default::default(),
             bevs: Default::default(),
         }
     }
@@ -175,7 +181,7 @@ impl<'a> Aligner<'a> {
             ],
         );
         let bev = cached(&self.bevs, bev_key, || l.bev_features(r).ok());
-        let tile = cached(&self.tiles, (i, ka), || {
+        let tile = cached(&self.tile_features, (i, ka), || {
             l.features(small).ok().map(|f| vec![f])
         });
         let placed = bev
@@ -202,88 +208,136 @@ const LEARNED_SCALES: (f64, f64) = (0.75, 1.34);
 /// Matches agreeing on a placement for the combined matcher to take the learned one.
 const MIN_INLIERS: usize = 12;
 
-#[allow(clippy::too_many_arguments)]
-pub(super) fn align_candidate(
-    aligner: &Aligner,
-    points: &[crate::reconstruct::Point],
-    plane: &ground::Plane,
-    centroid: &Vector3<f64>,
-    towards: &Vector3<f64>,
-    i: usize,
-    tile: &GalleryTile,
-    m: f64,
-    cell: f64,
-    retrieval: f32,
-    fallback: &BevFrame,
-    earlier: Option<(Alignment, BevFrame)>,
-    alternatives: bool,
-) -> (Candidate, BevFrame) {
-    let g = &tile.geo;
-    let mut others = Vec::new();
-    // The points set the BEV's resolution (k tile pixels a cell); the matcher works on a tile
-    // of at least ALIGN_SIDE pixels (ka tile pixels a BEV pixel).
-    let k = shrink(cell * m, g.meters_per_pixel);
-    let ka = k.min((g.width.max(g.height) / ALIGN_SIDE).max(1));
-    let side = (2 * g.width.max(g.height) / k).clamp(32, 1024);
-    let k_cell = f64::from(k) * g.meters_per_pixel / m;
-    let up = (2 * g.width.max(g.height) / ka).clamp(32, 2048);
-    let up_cell = k_cell * f64::from(side) / f64::from(up);
-    let frames = BevFrame::new(plane, centroid, towards, k_cell, side, side)
-        .zip(BevFrame::new(plane, centroid, towards, up_cell, up, up));
-    let (alignment, frame) = match frames {
-        Some((drawn, frame)) => {
-            let r = upsample(&raster_of(&rasterise(points, &drawn)), up);
-            let small = image::imageops::resize(
-                &tile.image,
-                (g.width / ka).max(16),
-                (g.height / ka).max(16),
-                image::imageops::FilterType::Triangle,
-            );
-            let f = f64::from(g.width) / f64::from(small.width());
-            // An earlier alignment, carried into this BEV's pixels and the shrunk tile's.
-            let hint = earlier.map(|(a, from)| {
-                let s = carry(&a, &from, &frame);
-                Similarity2 {
-                    scale: s.scale / f,
-                    t: s.t.map(|v| v / f),
+/// One tile to align and the metres-per-unit hypothesis to align it under.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(super) struct Job {
+    pub tile: usize,
+    pub meters_per_unit: f64,
+}
+
+impl Aligner<'_> {
+    pub(super) fn tiles(&self) -> &[GalleryTile] {
+        self.tiles
+    }
+
+    /// The ground's points the BEVs are drawn from.
+    pub(super) fn points(&self) -> &[Point] {
+        &self.gw.points
+    }
+
+    /// A round's alignments: every job, in parallel, started from the tile's `earlier`
+    /// alignment if it had one, `best` giving each tile's retrieval similarity; then each
+    /// tile's hypothesis chosen by the tiles' consensus, the best `o.top_k` kept
+    /// ([`agreeing_hypotheses`]).
+    pub(super) fn round(
+        &self,
+        jobs: &[Job],
+        towards: &Vector3<f64>,
+        earlier: &[(Candidate, BevFrame)],
+        best: &[(f32, f64)],
+        o: &LocalizeOptions,
+    ) -> Vec<(Candidate, BevFrame)> {
+        let aligned = crate::par::map(jobs.len(), |k| {
+            let job = jobs[k];
+            let from = earlier
+                .iter()
+                .find(|c| c.0.tile == job.tile)
+                .and_then(|(c, f)| Some((c.alignment?, *f)));
+            let points = self.points();
+            self.candidate(points, towards, job, best[job.tile].0, from, o.mosaic)
+        });
+        agreeing_hypotheses(aligned, self.tiles, o.top_k)
+    }
+
+    /// Draws the BEV of `points` for `job`'s tile under its metres-per-unit hypothesis (at the
+    /// tile pixels per BEV cell that the first BEV's cell gives, two tile sides across, its axes
+    /// along `towards`), upsamples it to the matcher's working resolution and aligns it with
+    /// the tile shrunk as much; the alignment is in full tile pixels. An `earlier` alignment of
+    /// the tile (with the frame of its BEV) starts the matcher from there as well; with
+    /// `alternatives`, the candidate keeps the tile's other good translations for the mosaic.
+    pub(super) fn candidate(
+        &self,
+        points: &[Point],
+        towards: &Vector3<f64>,
+        job: Job,
+        retrieval: f32,
+        earlier: Option<(Alignment, BevFrame)>,
+        alternatives: bool,
+    ) -> (Candidate, BevFrame) {
+        let Job {
+            tile: i,
+            meters_per_unit: m,
+        } = job;
+        let tile = &self.tiles[i];
+        let (plane, centroid, cell) = (&self.gw.plane, &self.gw.centroid, self.gw.cell);
+        let fallback = &self.gw.bev.frame;
+        let g = &tile.geo;
+        let mut others = Vec::new();
+        // The points set the BEV's resolution (k tile pixels a cell); the matcher works on a tile
+        // of at least ALIGN_SIDE pixels (ka tile pixels a BEV pixel).
+        let k = shrink(cell * m, g.meters_per_pixel);
+        let ka = k.min((g.width.max(g.height) / ALIGN_SIDE).max(1));
+        let side = (2 * g.width.max(g.height) / k).clamp(32, 1024);
+        let k_cell = f64::from(k) * g.meters_per_pixel / m;
+        let up = (2 * g.width.max(g.height) / ka).clamp(32, 2048);
+        let up_cell = k_cell * f64::from(side) / f64::from(up);
+        let frames = BevFrame::new(plane, centroid, towards, k_cell, side, side)
+            .zip(BevFrame::new(plane, centroid, towards, up_cell, up, up));
+        let (alignment, frame) = match frames {
+            Some((drawn, frame)) => {
+                let r = upsample(&raster_of(&rasterise(points, &drawn)), up);
+                let small = image::imageops::resize(
+                    &tile.image,
+                    (g.width / ka).max(16),
+                    (g.height / ka).max(16),
+                    image::imageops::FilterType::Triangle,
+                );
+                let f = f64::from(g.width) / f64::from(small.width());
+                // An earlier alignment, carried into this BEV's pixels and the shrunk tile's.
+                let hint = earlier.map(|(a, from)| {
+                    let s = carry(&a, &from, &frame);
+                    Similarity2 {
+                        scale: s.scale / f,
+                        t: s.t.map(|v| v / f),
+                        ..s
+                    }
+                });
+                let n = if alternatives { ALTERNATIVES } else { 0 };
+                let found = self.align(&r, &small, hint, (i, ka, n), (points, &frame));
+                let full = |s: Similarity2| Similarity2 {
+                    scale: s.scale * f,
+                    t: s.t.map(|v| v * f),
                     ..s
-                }
-            });
-            let n = if alternatives { ALTERNATIVES } else { 0 };
-            let found = aligner.align(&r, &small, hint, (i, ka, n), (points, &frame));
-            let full = |s: Similarity2| Similarity2 {
-                scale: s.scale * f,
-                t: s.t.map(|v| v * f),
-                ..s
-            };
-            let found = found.map(|(a, alts)| {
-                others = alts.into_iter().map(full).collect();
-                a
-            });
-            let a = found.map(|a| Alignment {
-                scale: a.scale * f,
-                t: a.t.map(|v| v * f),
-                ..a
-            });
-            (a, frame)
-        }
-        None => (
-            None,
-            BevFrame {
-                cell: f64::NAN,
-                ..*fallback
-            },
-        ),
-    };
-    let candidate = Candidate {
-        tile: i,
-        retrieval,
-        alignment,
-        meters_per_unit: alignment.map_or(m, |a| a.scale * g.meters_per_pixel / frame.cell),
-        alternatives: others,
-        geometric: 0.0,
-        feature: 0.0,
-        score: 0.0,
-    };
-    (candidate, frame)
+                };
+                let found = found.map(|(a, alts)| {
+                    others = alts.into_iter().map(full).collect();
+                    a
+                });
+                let a = found.map(|a| Alignment {
+                    scale: a.scale * f,
+                    t: a.t.map(|v| v * f),
+                    ..a
+                });
+                (a, frame)
+            }
+            None => (
+                None,
+                BevFrame {
+                    cell: f64::NAN,
+                    ..*fallback
+                },
+            ),
+        };
+        let candidate = Candidate {
+            tile: i,
+            retrieval,
+            alignment,
+            meters_per_unit: alignment.map_or(m, |a| a.scale * g.meters_per_pixel / frame.cell),
+            alternatives: others,
+            geometric: 0.0,
+            feature: 0.0,
+            score: 0.0,
+        };
+        (candidate, frame)
+    }
 }

@@ -14,6 +14,8 @@ pub mod ground;
 pub mod matcher;
 pub mod mosaic;
 pub mod overlay;
+mod retrieval;
+mod round;
 pub mod validate;
 pub mod vggt;
 
@@ -29,6 +31,8 @@ use geometry::*;
 use image::RgbImage;
 use matcher::{Alignment, RIVAL_SHARE, Raster};
 use nalgebra::Vector3;
+use retrieval::*;
+use round::*;
 pub use validate::Validation;
 
 /// A gallery tile with its geography.
@@ -275,10 +279,11 @@ pub fn groundwork(rec: &Reconstruction, o: &LocalizeOptions) -> Result<Groundwor
 /// Localizes a reconstruction, its ground and first BEV in `gw` ([`groundwork`]), against a
 /// gallery whose tile descriptors are `descriptors`. An engine's own `evidence` (retrieval
 /// similarities, validation terms of its top-K, built on the same `gw`) takes the place of the
-/// BEV's in the first round.
+/// BEV's in the first round. Each round aligns its candidates, scores and confirms them; a
+/// refinement round starts again from the last round's answer, north-up at its scale.
 pub fn localize(
     rec: &Reconstruction,
-    gw: Groundwork,
+    mut gw: Groundwork,
     tiles: &[GalleryTile],
     descriptors: &[Vec<f32>],
     o: &LocalizeOptions,
@@ -293,442 +298,76 @@ pub fn localize(
         ));
     }
     cancel(progress("retrieval", 0.0))?;
-    let Groundwork {
-        plane,
-        height: h,
-        points,
-        centroid,
-        forward,
-        cell,
-        bev: first,
-        mut warnings,
-        timings_ms: mut timings,
-    } = gw;
+    let mut warnings = std::mem::take(&mut gw.warnings);
     if tiles.len() == 1 {
         warnings.push("gallery: a single tile, so retrieval cannot rank anything".into());
     }
-    let mut t0 = now();
-    let mut lap = |name, t0: &mut web_time::Instant| {
-        timings.push((name, t0.elapsed().as_secs_f64() * 1e3));
-        *t0 = now();
-    };
-    let reg = rec.registered();
-    let frame = first.frame;
+    let mut laps = Laps::new(std::mem::take(&mut gw.timings_ms));
     cancel(progress("retrieval", 0.25))?;
-    let Retrieved {
-        scales,
-        per_altitude,
-        mut best,
-    } = retrieve(&first, h, cell, tiles, descriptors, o, evidence)?;
-    lap("retrieval", &mut t0);
-
-    // The points of the first and of the second half of the clip, for the confirmation.
-    let split = reg[reg.len() / 2];
-    let halves: [Vec<Point>; 2] = [
-        points.iter().filter(|p| p.frame < split).copied().collect(),
-        points
-            .iter()
-            .filter(|p| p.frame >= split)
-            .copied()
-            .collect(),
-    ];
-    let mut round = 0;
-    let mut north_up: Option<(Bev, f64)> = None;
-    // The last round: a refinement round aligns its candidates again, starting from where they
-    // were, and keeps it if it aligns nothing itself.
-    let mut previous: Option<Round> = None;
-    let aligner = Aligner::new(o);
+    let retrieved = retrieve(&gw, tiles, descriptors, o, evidence)?;
+    laps.lap("retrieval");
+    let registered = rec.registered();
+    let halves = halves(&gw.points, registered[registered.len() / 2]);
+    let aligner = Aligner::new(o, &gw, tiles);
     let mosaic = mosaic::Mosaic::new(tiles, tiles[0].geo.center);
+    let mut query = Query {
+        best: retrieved.best.clone(),
+        north_up: None,
+    };
+    let mut previous: Option<Round> = None;
+    let mut round = 0;
     loop {
-        let ranking = evidence::rank(&best.iter().map(|b| b.0).collect::<Vec<_>>());
+        let ranking = evidence::rank(&query.best.iter().map(|b| b.0).collect::<Vec<_>>());
         let top: Vec<usize> = ranking.iter().take(o.top_k).map(|r| r.0).collect();
-        cancel(progress(
-            "alignment",
-            0.4 + 0.5 * round as f64 / (o.refine + 1) as f64,
-        ))?;
-        // The last round's candidates, each with the BEV frame it was aligned in.
+        let share = round as f64 / (o.refine + 1) as f64;
+        cancel(progress("alignment", 0.4 + 0.5 * share))?;
         let earlier: &[(Candidate, BevFrame)] = previous.as_ref().map_or(&[], |p| &p.cands);
-        // (tile, metres per unit) pairs to align. The altitude is one unknown for the whole
-        // clip, so in the first round each altitude hypothesis also brings its own best tiles,
-        // at the scale its retrieval implies; an engine's ranking brings its top K alone, each
-        // under the altitude hypotheses nearest its scale; a refinement round aligns its top K
-        // and the last round's candidates at the known scale, so it can only add candidates.
-        let jobs: Vec<(usize, f64)> = match &north_up {
-            Some(n) => {
-                let mut tiles = top.clone();
-                let last = earlier.iter().map(|c| c.0.tile);
-                tiles.extend(last.filter(|i| !top.contains(i)));
-                tiles.into_iter().map(|i| (i, n.1)).collect()
-            }
-            None => {
-                let (ranked, each) = match evidence {
-                    Some(_) => (top.len(), 0),
-                    None => (RANKED, PER_ALTITUDE),
-                };
-                let ranked: Vec<(usize, f64)> =
-                    top.iter().take(ranked).map(|&i| (i, best[i].1)).collect();
-                first_round_jobs(&per_altitude, &scales, &ranked, each)
-            }
-        };
-        let towards = north_up.as_ref().map_or(forward, |n| n.0.frame.north);
-        let aligned: Vec<(Candidate, BevFrame)> = crate::par::map(jobs.len(), |k| {
-            let (i, m) = jobs[k];
-            let from = earlier
-                .iter()
-                .find(|c| c.0.tile == i)
-                .and_then(|(c, f)| Some((c.alignment?, *f)));
-            align_candidate(
-                &aligner, &points, &plane, &centroid, &towards, i, &tiles[i], m, cell, best[i].0,
-                &frame, from, o.mosaic,
-            )
+        let known = query.north_up.as_ref().map(|n| n.1);
+        let earlier_tiles: Vec<usize> = earlier.iter().map(|c| c.0.tile).collect();
+        let jobs = jobs(known, &top, &earlier_tiles, &retrieved, evidence.is_some());
+        let towards = query
+            .north_up
+            .as_ref()
+            .map_or(gw.forward, |n| n.0.frame.north);
+        let mut cands = aligner.round(&jobs, &towards, earlier, &query.best, o);
+        laps.lap(if round == 0 {
+            "alignment"
+        } else {
+            "refinement"
         });
-        let mut cands = agreeing_hypotheses(aligned, tiles, o.top_k);
-        lap(
-            if round == 0 {
-                "alignment"
-            } else {
-                "refinement"
-            },
-            &mut t0,
-        );
-        let Scored {
-            chosen,
-            peaks,
-            margins,
-            placed,
-            origin: g0,
-        } = score(
-            &mut cands,
-            tiles,
-            evidence.filter(|_| round == 0),
-            o.validation,
-        );
-        lap("validation", &mut t0);
-        // The round's answer (which a refinement starts from) is its best-confirmed place.
-        let confirmed = chosen.map(|ci| {
-            let taken: Vec<usize> = cands.iter().map(|c| c.0.tile).collect();
-            confirm::confirm(
-                &taken,
-                &cands.iter().map(|c| c.0.score).collect::<Vec<_>>(),
-                &peaks,
-                &margins,
-                &placed,
-                ci,
-                agreement_tol_m(&tiles[cands[ci].0.tile].geo),
-                o.contenders,
-                |place| covering(tiles, g0.center, place, &taken, 3),
-                |k, check| {
-                    let (i, pts) = match check {
-                        Check::Half { tile, half } => (tile, &halves[half][..]),
-                        Check::Cover { tile } => (tile, &points[..]),
-                    };
-                    let m = cands[k].0.meters_per_unit;
-                    let (c2, f2) = align_candidate(
-                        &aligner, pts, &plane, &centroid, &towards, i, &tiles[i], m, cell,
-                        best[i].0, &frame, None, false,
-                    );
-                    placement(&c2, &f2, tiles, g0.center)
-                },
-            )
-        });
+        let evidence = evidence.filter(|_| round == 0);
+        let scored = score(&mut cands, tiles, evidence, o.validation);
+        laps.lap("validation");
+        let confirmed = confirm_round(&aligner, &cands, &scored, &halves, &towards, &query.best, o);
         // The gallery's mosaic judges the places the tiles alone cannot tell apart.
         let confirmed = match confirmed {
             Some(c) if o.mosaic => Some(overrule(
                 c,
                 &mut cands,
                 &mosaic,
-                &points,
+                &gw.points,
                 tiles,
                 &mut warnings,
             )),
             c => c,
         };
-        lap("confirmation", &mut t0);
-        // A refinement round that aligns nothing keeps the round before it.
-        let (this, last) = match (confirmed, previous.take()) {
-            (Some(confirmed), _) => {
-                let this = Round { cands, confirmed };
-                (this, round >= o.refine)
-            }
-            (None, Some(p)) => {
-                warnings.push(format!(
-                    "refinement round {round} aligned no candidate tile; round {} is kept",
-                    round - 1
-                ));
-                (p, true)
-            }
-            (None, None) => return Err("no candidate tile could be aligned with the BEV".into()),
-        };
-        let Round { cands, confirmed } = if last {
-            this
-        } else {
-            previous.insert(this).clone()
-        };
-        let warning = (confirmed.confidence < 0.3 && !confirmed.overruled)
-            .then(|| low_confidence(&confirmed, &cands, tiles));
-        let confirm::Confirmed {
-            chosen: ci,
-            agreement,
-            peak,
-            margin,
-            rival,
-            confidence,
-            overruled: _,
-            mosaic_lead,
-        } = confirmed;
-        if !last {
-            // Refine: the chosen alignment fixes heading and scale; redraw the BEV north-up at
-            // the tile's resolution and retrieve again with that scale.
-            let (c, f) = &cands[ci];
-            let a = c.alignment.ok_or("unaligned candidate")?;
-            let g = &tiles[c.tile].geo;
-            let m = c.meters_per_unit;
-            let k = shrink(cell * m, g.meters_per_pixel);
-            let north = rotate_to_north(f, &a);
-            let nside = (2 * g.width.max(g.height) / k).clamp(32, o.max_bev_px);
-            let ncell = f64::from(k) * g.meters_per_pixel / m;
-            let nf = BevFrame::new(&plane, &centroid, &north, ncell, nside, nside)
-                .ok_or("degenerate refined BEV")?;
-            let nb = rasterise(&points, &nf);
-            let r = raster_of(&nb);
-            let c2 = [f64::from(nside) / 2.0; 2];
-            let q = matcher::query_descriptors(&r, c2, f64::from(g.width / k));
-            for (i, d) in descriptors.iter().enumerate() {
-                best[i] = (matcher::similarity(&q, d), m);
-            }
-            north_up = Some((nb, m));
-            round += 1;
-            continue;
+        laps.lap("confirmation");
+        let (this, last) = keep(
+            confirmed,
+            cands,
+            previous.take(),
+            (round, o.refine),
+            &mut warnings,
+        )?;
+        if last {
+            let loc = place(rec, &gw, this, ranking, tiles, warnings, laps)?;
+            cancel(progress("done", 1.0))?;
+            return Ok(loc);
         }
-        let (c, f) = &cands[ci];
-        let a = sim(&c.alignment.ok_or("unaligned candidate")?);
-        let g = tiles[c.tile].geo;
-        let frames = rec
-            .frames
-            .iter()
-            .map(|fr| fr.camera_to_world.map(|p| locate(&p, f, &a, &g)))
-            .collect();
-        let look_point = look_point(rec, &plane).map(|p| {
-            let ([x, y], _) = f.to_px(&p);
-            let (e, n) = g.east_north(a.apply([x, y]));
-            crate::geo::from_east_north(g.center, e, n)
-        });
-        warnings.extend(warning);
-        let bev = rasterise(&points, f);
-        let bev_to_tile = Some(a);
-        let chosen_k = Some(ci);
-        let candidates = cands.into_iter().map(|c| c.0).collect();
-        lap("absolute pose", &mut t0);
-        cancel(progress("done", 1.0))?;
-        return Ok(Localization {
-            ranking,
-            candidates,
-            chosen: chosen_k,
-            frames,
-            confidence,
-            agreement,
-            peak,
-            margin,
-            rival: rival.map(|r| r.1),
-            mosaic_lead,
-            look_point,
-            bev,
-            bev_to_tile,
-            warnings,
-            timings_ms: timings,
-        });
+        query = refined_query(&gw, &this, tiles, descriptors, o)?;
+        previous = Some(this);
+        round += 1;
     }
-}
-
-/// Retrieval under each altitude hypothesis (metres per local unit = altitude / height).
-struct Retrieved {
-    /// Per hypothesis: metres per local unit.
-    scales: Vec<f64>,
-    /// Per tile and hypothesis: the similarity and the scale it implies.
-    per_altitude: Vec<Vec<(f32, f64)>>,
-    /// Per tile: the best over every hypothesis (its similarity the engine's, when it ranks).
-    best: Vec<(f32, f64)>,
-}
-
-fn retrieve(
-    first: &Bev,
-    h: f64,
-    cell: f64,
-    tiles: &[GalleryTile],
-    descriptors: &[Vec<f32>],
-    o: &LocalizeOptions,
-    evidence: Option<&Evidence>,
-) -> Result<Retrieved, String> {
-    let side = first.frame.width;
-    let raster = raster_of(first);
-    let centre = [f64::from(side) / 2.0; 2];
-    let tile_m = tiles[0].geo.meters_per_pixel * f64::from(tiles[0].geo.width);
-    let queries: Vec<(f64, Vec<Vec<f32>>)> = crate::par::map(o.altitudes_m.len(), |k| {
-        let m = o.altitudes_m[k] / h;
-        (
-            m,
-            matcher::query_descriptors(&raster, centre, tile_m / (cell * m)),
-        )
-    });
-    // Per tile and altitude hypothesis: the similarity and the scale it implies.
-    let per_altitude: Vec<Vec<(f32, f64)>> = crate::par::map(descriptors.len(), |i| {
-        queries
-            .iter()
-            .map(|(m, q)| {
-                let (s, idx) = matcher::descriptor::best_match(q, &descriptors[i]);
-                (
-                    s,
-                    m / matcher::descriptor::SCALES[idx / matcher::descriptor::ROTATIONS],
-                )
-            })
-            .collect()
-    });
-    // Per tile: the best over every hypothesis.
-    let mut best: Vec<(f32, f64)> = per_altitude
-        .iter()
-        .map(|v| {
-            v.iter()
-                .copied()
-                .fold((-1.0, 0.0), |b, x| if x.0 > b.0 { x } else { b })
-        })
-        .collect();
-    if let Some(ev) = evidence {
-        if ev.retrieval.len() != tiles.len() {
-            return Err(format!(
-                "engine evidence: {} retrieval similarities for {} tiles",
-                ev.retrieval.len(),
-                tiles.len()
-            ));
-        }
-        // The engine's similarity ranks; the BEV's retrieval still suggests the scale.
-        for (b, &s) in best.iter_mut().zip(&ev.retrieval) {
-            b.0 = s;
-        }
-    }
-    Ok(Retrieved {
-        scales: queries.iter().map(|q| q.0).collect(),
-        per_altitude,
-        best,
-    })
-}
-
-/// A round's validated candidates as the confirmation reads them.
-struct Scored {
-    /// The validation's choice: the aligned candidate of the best score.
-    chosen: Option<usize>,
-    peaks: Vec<f64>,
-    margins: Vec<f64>,
-    /// Where each candidate puts the BEV, in metres around `origin`'s centre.
-    placed: Vec<validate::Placement>,
-    origin: TileGeo,
-}
-
-/// The validation: each candidate's geometric and feature scores (an engine's own terms when it
-/// gives them, as in the first round) and its score under `validation`.
-fn score(
-    cands: &mut [(Candidate, BevFrame)],
-    tiles: &[GalleryTile],
-    evidence: Option<&Evidence>,
-    validation: Validation,
-) -> Scored {
-    let top: Vec<usize> = cands.iter().map(|c| c.0.tile).collect();
-    let valid: Vec<f64> = cands
-        .iter()
-        .map(|c| c.0.alignment.map_or(0.0, |a| a.valid_overlap_px as f64))
-        .collect();
-    let dist: Vec<f64> = cands
-        .iter()
-        .map(|(c, f)| {
-            let g = &tiles[c.tile].geo;
-            c.alignment.map_or(f64::from(g.width), |a| {
-                let p = sim(&a).apply([f64::from(f.width) / 2.0, f64::from(f.height) / 2.0]);
-                (p[0] - f64::from(g.width) / 2.0).hypot(p[1] - f64::from(g.height) / 2.0)
-            })
-        })
-        .collect();
-    let peaks: Vec<f64> = cands
-        .iter()
-        .map(|c| c.0.alignment.map_or(-1.0, |a| f64::from(a.peak)))
-        .collect();
-    let margins: Vec<f64> = cands
-        .iter()
-        .map(|c| c.0.alignment.map_or(0.0, |a| f64::from(a.margin)))
-        .collect();
-    // An engine's own terms validate, where it gave them for every candidate.
-    let terms = evidence.and_then(|ev| ev.terms(&top));
-    let (geo, feat) = match &terms {
-        Some(t) => (
-            validate::geometric(
-                &t.iter().map(|c| c.valid).collect::<Vec<_>>(),
-                &t.iter().map(|c| c.distance).collect::<Vec<_>>(),
-            ),
-            validate::feature(&t.iter().map(|c| c.similarity).collect::<Vec<_>>()),
-        ),
-        None => (
-            validate::geometric(&valid, &dist),
-            validate::feature(&peaks),
-        ),
-    };
-    // Candidates that put the BEV in one place are one answer: their softmax mass is pooled.
-    let g0 = tiles[cands.first().map_or(0, |c| c.0.tile)].geo;
-    let placed: Vec<validate::Placement> = cands
-        .iter()
-        .map(|(c, f)| placement(c, f, tiles, g0.center))
-        .collect();
-    let feat = validate::pooled(&feat, &placed, agreement_tol_m(&g0));
-    for (k, (c, _)) in cands.iter_mut().enumerate() {
-        c.geometric = geo[k];
-        c.feature = feat[k];
-        c.score = match validation {
-            Validation::None => f64::from(c.retrieval),
-            Validation::Geometric => geo[k],
-            Validation::Feature => feat[k],
-            Validation::Both => geo[k] + feat[k],
-        };
-    }
-    let chosen = (0..cands.len())
-        .filter(|&k| cands[k].0.alignment.is_some())
-        .max_by(|&a, &b| cands[a].0.score.total_cmp(&cands[b].0.score));
-    Scored {
-        chosen,
-        peaks,
-        margins,
-        placed,
-        origin: g0,
-    }
-}
-
-/// The warning of an answer the confidence flags: what it rests on, and the runner-up.
-fn low_confidence(
-    c: &confirm::Confirmed,
-    cands: &[(Candidate, BevFrame)],
-    tiles: &[GalleryTile],
-) -> String {
-    let agreed = c
-        .agreement
-        .map_or("no other tile covers that place".into(), |a| {
-            format!(
-                "{:.0} % of the other tiles covering that place agree",
-                100.0 * a
-            )
-        });
-    let runner = c.rival.map_or(String::new(), |(k, r)| {
-        format!(
-            "; the place tile {} gives is confirmed at {r:.2}",
-            tiles[cands[k].0.tile].id
-        )
-    });
-    format!(
-        "low confidence {:.2}: the chosen place (tile {}) correlates at {:.2} at best and leads the best other placement in its tile by {:.2}, and {agreed}{runner}; the site may not be in the gallery",
-        c.confidence, tiles[cands[c.chosen].0.tile].id, c.peak, c.margin,
-    )
-}
-
-/// One round's validated candidates and its confirmed answer.
-#[derive(Clone)]
-struct Round {
-    cands: Vec<(Candidate, BevFrame)>,
-    confirmed: confirm::Confirmed,
 }
 
 #[cfg(test)]

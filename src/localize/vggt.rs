@@ -10,14 +10,12 @@ use super::evidence::rank;
 use super::{CandidateEvidence, Evidence, GalleryTile, Groundwork, LocalizeOptions};
 use crate::reconstruct::Clip;
 use crate::reconstruct::vggt::{VggtEngine, values};
+use crate::retrieve::{GEM_P, gem_tensor};
 use burn::tensor::Tensor;
 use image::RgbImage;
 use image::imageops::{FilterType, resize, rotate90, rotate180, rotate270};
 use nalgebra::{Matrix3, Vector3};
 
-/// GeM exponent and the floor that keeps its powers real.
-const GEM_P: f32 = 3.0;
-const GEM_EPS: f32 = 1e-6;
 /// Images per DINOv2 batch.
 const BATCH: usize = 8;
 
@@ -106,13 +104,8 @@ async fn descriptors(engine: &VggtEngine, images: &[RgbImage]) -> Result<Vec<Vec
             .model
             .patch_tokens(engine.tensor(chunk))
             .map_err(|e| e.to_string())?;
-        let [n, _, e] = tokens.dims();
-        let gem: Tensor<2> = tokens
-            .clamp_min(GEM_EPS)
-            .powf_scalar(GEM_P)
-            .mean_dim(1)
-            .powf_scalar(1.0 / GEM_P)
-            .reshape([n, e]);
+        let e = tokens.dims()[2];
+        let gem: Tensor<2> = gem_tensor(tokens.swap_dims(1, 2), GEM_P);
         let v = values(gem).await.map_err(|e| e.to_string())?;
         out.extend(v.chunks(e).map(|d| {
             let norm = dot(d, d).sqrt().max(1e-12);

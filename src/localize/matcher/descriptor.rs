@@ -9,6 +9,7 @@
 //! [`features`] → [`region_positions`] → [`gather`] → [`gem`] → [`finish`].
 
 use super::{Plane, Raster, Weighted, blur, downsample, gradient, normalised_grey, to_weighted};
+pub use crate::retrieve::{GEM_EPS, GEM_P, gem};
 use image::RgbImage;
 use std::f32::consts::PI;
 
@@ -16,10 +17,6 @@ use std::f32::consts::PI;
 pub const WORK_SIDE: f64 = 128.0;
 /// Heading hypotheses of a query (evenly spaced over 2π).
 pub const ROTATIONS: usize = 36;
-/// GeM exponent.
-pub const GEM_P: f32 = 3.0;
-/// GeM clamp: features are raised to at least this before pooling.
-pub const GEM_EPS: f32 = 1e-6;
 /// Unsigned gradient-orientation bins over [0, π) per scale.
 pub const ORIENT_BINS: usize = 12;
 const ORIENT_SCALES: [f32; 2] = [1.0, 2.0];
@@ -233,25 +230,6 @@ pub fn gather(f: &FeatureMap, positions: &[usize]) -> Vec<f32> {
         out.extend(positions.iter().map(|&i| ch[i]));
     }
     out
-}
-
-/// Generalised-mean pooling of a `[channels, positions]` matrix over positions:
-/// `(mean(max(x, GEM_EPS)^p))^(1/p)` per channel; zeros when there are no positions.
-pub fn gem(values: &[f32], channels: usize, p: f32) -> Vec<f32> {
-    let n = values.len().checked_div(channels).unwrap_or(0);
-    (0..channels)
-        .map(|c| {
-            if n == 0 {
-                return 0.0;
-            }
-            let row = &values[c * n..(c + 1) * n];
-            let s: f64 = row
-                .iter()
-                .map(|&x| (x.max(GEM_EPS) as f64).powf(p as f64))
-                .sum();
-            (s / n as f64).powf(1.0 / p as f64) as f32
-        })
-        .collect()
 }
 
 /// Turns per-region pooled vectors into the descriptor: the orientation channels are shifted
