@@ -12,7 +12,7 @@ With --lead, the margin's ramp stays at the shipped one and a candidate use of t
 lead (the bench's `mosaic_lead`, recorded but not weighed by the localizer) is swept: a row with
 a lead gets max(its confidence without the runner-up, agreement (0.5 when unknown) × strength ×
 ramp(lead)) less the runner-up's claim × (1 − ramp(lead)). The lead changes no choice, so this
-is what the localizer would report with that weighing (README, "The mosaic's lead").
+is what the localizer would report with that weighing (docs/RESULTS.md, "The mosaic's lead").
 
 usage: scripts/confidence_sweep.py [--lead] NAME=A/bench.json[,B/bench.json...] [NAME=...]
 (each NAME pools its files' rows: a split and its site-removed run, for example)

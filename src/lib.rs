@@ -1,8 +1,8 @@
 //! uavloc: UAV cross-view geo-localization, natively and in the browser.
 //!
 //! Pipeline stages (one module each, one type handed to the next):
-//! clip → [`reconstruct`] → [`localize`] (ground plane, BEV, [`retrieve`], alignment, absolute
-//! pose).
+//! clip → [`reconstruct`] → [`localize`] (ground plane, BEV, retrieval with [`retrieve`]'s GeM,
+//! alignment, validation, confirmation, absolute pose); docs/ARCHITECTURE.md draws them.
 //! Around them: [`geo`] and [`camera`] (conventions and conversions), [`synth`] (scenes with
 //! exact ground truth), [`scene`] and [`result`] (the JSON
 //! formats of docs/SCENE_FORMAT.md), [`metrics`], and [`gpu`] (compute devices).

@@ -50,7 +50,8 @@ fn within_targets(m: &serde_json::Value) -> bool {
 }
 
 /// Three orbits outside the benchmark suite: at least two meet the targets (the suite's
-/// orbits: 10 of 12, README), and a miss is never confident. For a placed orbit, the confidence
+/// orbits: 12 of 12, docs/RESULTS.md, "Results on the standard suite"), and a miss is never
+/// confident. For a placed orbit, the confidence
 /// drops below the warning threshold when its site is removed from the gallery.
 #[test]
 fn orbits_are_localized_within_the_targets_or_flagged() {

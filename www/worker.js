@@ -1,5 +1,6 @@
-// The pipeline's Web Worker: fetches the gallery's XYZ tiles (concurrency limit, timeout,
-// retries; failed tiles are reported and the run goes on with what arrived), loads the VGGT
+// The pipeline's Web Worker: fetches the gallery's XYZ tiles or GeoTIFF orthophoto (concurrency
+// limit, timeout, retries but not on 403/404; failed tiles are reported and the run goes on with
+// what arrived), loads the VGGT
 // weights when that engine is chosen and XFeat's when the learned matcher is (www/weights.js), then runs the wasm pipeline with the tile
 // descriptors kept in IndexedDB (www/descriptors.js), posting progress. The page cancels by terminating the worker.
 import init, { xyzTiles, runScene } from "../pkg/uavloc.js";

@@ -24,8 +24,9 @@ pub(super) struct Args {
     /// Frames per clip for the real suites.
     #[arg(long, default_value_t = 16)]
     clip: usize,
-    /// Run the ablation: 0–3 refinement iterations and no / geometric / feature validation
-    /// (each scene reconstructed once).
+    /// Run the ablation: 0–3 refinement iterations; the validation's choice unconfirmed under
+    /// no / geometric / feature / both scores; the BEV from every point; no mosaic; and each
+    /// matcher when XFeat's weights load (each scene reconstructed once).
     #[arg(long)]
     ablation: bool,
     /// BEV refinement iterations (0–3) of the method (the ablation varies them itself).

@@ -23,7 +23,7 @@ pub(super) struct Args {
     #[arg(long, value_enum, default_value_t = Matcher::Correlation)]
     matcher: Matcher,
     /// Place each candidate by its own tile alone: no duel of the places in the gallery's
-    /// mosaic (README, "The gallery's mosaic").
+    /// mosaic (docs/RESULTS.md, "The gallery's mosaic").
     #[arg(long)]
     no_mosaic: bool,
     /// Ignore the scene's field of view and estimate the focal length.

@@ -63,7 +63,7 @@ pub(super) fn agreeing_hypotheses(
 
 /// Tiles of the overall ranking that the first round aligns (under their nearest altitude
 /// hypotheses), and tiles each altitude hypothesis brings by its own retrieval: at most
-/// 7 × 5 + 7 × 3 = 56 alignments (README, "Localization", for the counts tried).
+/// 7 × 5 + 7 × 3 = 56 alignments (docs/RESULTS.md, "Results on the standard suite", for the counts tried).
 pub(super) const RANKED: usize = 7;
 pub(super) const PER_ALTITUDE: usize = 3;
 /// Altitude hypotheses each ranked tile is aligned under: those nearest its retrieval's scale.

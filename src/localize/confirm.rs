@@ -8,13 +8,13 @@ use super::validate::{self, Placement};
 
 /// Alignment correlations (masked NCC of gradients) mapped to 0 and to 1 in the confidence.
 /// Observed on the standard suite: right placements 0.36–0.70, wrong ones 0.17–0.56, so the
-/// correlation only grades a placement that other evidence supports (README, "Confidence").
+/// correlation only grades a placement that other evidence supports (docs/RESULTS.md, "Confidence").
 const PEAK_UNSURE: f64 = 0.30;
 const PEAK_SURE: f64 = 0.55;
 /// Margins over the best rival translation mapped to 0 and to 1 (distinctness). Observed: the
 /// standard suite's right answers 0.19–0.41 (one 0.00), its wrong one 0.06; the appearance
 /// tuning split's grid answers −0.08–0.07 (right or wrong: the blocks are alike), its suburbs
-/// 0.17–0.38; the site-removed galleries of both −0.25–0.19 (README, "Confidence").
+/// 0.17–0.38; the site-removed galleries of both −0.25–0.19 (docs/RESULTS.md, "Confidence").
 const MARGIN_UNSURE: f64 = 0.05;
 const MARGIN_SURE: f64 = 0.25;
 
@@ -46,7 +46,7 @@ pub struct Confirmed {
     /// The gallery's mosaic's least lead for this place: over the places beyond the rival radius
     /// when it upheld the place, over every other place when it overruled the confirmation.
     /// Recorded, not weighed: on the tuning runs it does not separate right answers from wrong
-    /// ones (README, "The mosaic's lead").
+    /// ones (docs/RESULTS.md, "The mosaic's lead").
     pub mosaic_lead: Option<f64>,
 }
 

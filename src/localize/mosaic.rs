@@ -15,7 +15,7 @@ pub const SAMPLES: u32 = 200;
 /// its brightness against its block (a window of a roof's half-width leaves its edges alone,
 /// which the blocks share), narrower than the site, so that the lighting's slow changes drop out.
 /// The appearance suite's tuning split gives the same answers at 6 m; the unit test's perfect
-/// imagery tells blocks apart by 0.09 at 6 m, 0.12 at 25 m (README, "The gallery's mosaic").
+/// imagery tells blocks apart by 0.09 at 6 m, 0.12 at 25 m (docs/RESULTS.md, "The gallery's mosaic").
 const SIGMA_M: f64 = 25.0;
 /// Least share of the BEV's observed samples the gallery must cover for a rendering, and two
 /// renderings both for a duel: a place compared on a sliver of the BEV is not compared.

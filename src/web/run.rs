@@ -109,8 +109,10 @@ impl RunOptions {
 /// `weights`, a Uint8Array of model.safetensors or model.pt, and optionally `vggt_config`, the
 /// text of its config.json; VGGT-1B by default).
 /// `progress(stage, share)` is called along the way. Returns what the page shows: `result`
-/// (uavloc-result/1), `geojson`, `metrics` and `plots` (with ground truth), `candidates`, `bev`, `truth`,
-/// `warnings`, the images `bev_png`, `overlay_png` and each candidate's `thumb`, and
+/// (uavloc-result/1), `geojson`, `csv`, `metrics` and `plots` (with ground truth), `error`,
+/// `warnings`, `confidence`, `agreement`, `confidence_parts`, `registered`, `points`, `truth`,
+/// `candidates`, `bev`, the images `bev_png`, `overlay_png` and `candidate_thumbs` (one JPEG per
+/// candidate), and
 /// `descriptors`: the tile descriptors it computed (a Map like `options.descriptors`), for the
 /// page to keep. Descriptors in `options.descriptors` are not computed again.
 #[wasm_bindgen(js_name = runScene)]
