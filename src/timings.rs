@@ -3,6 +3,28 @@
 
 use serde::{Deserialize, Serialize};
 
+/// A stage's laps as it records them: each lap's milliseconds since the one before.
+pub struct Laps {
+    pub timings: Vec<(&'static str, f64)>,
+    t0: web_time::Instant,
+}
+
+impl Laps {
+    /// Laps after `timings`, the first one timed from now.
+    pub fn after(timings: Vec<(&'static str, f64)>) -> Self {
+        Laps {
+            timings,
+            t0: web_time::Instant::now(),
+        }
+    }
+
+    pub fn lap(&mut self, name: &'static str) {
+        let ms = self.t0.elapsed().as_secs_f64() * 1e3;
+        self.timings.push((name, ms));
+        self.t0 = web_time::Instant::now();
+    }
+}
+
 /// The pipeline's stages in order, and the laps each is made of.
 const STAGES: &[(&str, &[&str])] = &[
     (

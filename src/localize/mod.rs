@@ -175,10 +175,6 @@ pub struct Localization {
     pub timings_ms: Vec<(&'static str, f64)>,
 }
 
-fn now() -> web_time::Instant {
-    web_time::Instant::now()
-}
-
 /// The stages every engine's evidence builds on: the ground plane, the cameras' median height
 /// above it (local units) and the first BEV, whose axes follow the first camera's view direction
 /// and whose cell follows the point density.
@@ -207,9 +203,8 @@ impl Groundwork {
 /// Fits the ground plane and draws the first BEV; errors when the reconstruction has no frame,
 /// no plausible ground or an almost empty BEV.
 pub fn groundwork(rec: &Reconstruction, o: &LocalizeOptions) -> Result<Groundwork, String> {
-    let mut timings = Vec::new();
+    let mut laps = crate::timings::Laps::after(Vec::new());
     let mut warnings = Vec::new();
-    let mut t0 = now();
     let reg = rec.registered();
     let cams: Vec<Vector3<f64>> = reg
         .iter()
@@ -235,8 +230,7 @@ pub fn groundwork(rec: &Reconstruction, o: &LocalizeOptions) -> Result<Groundwor
         ));
     }
     let pts: Vec<Vector3<f64>> = points.iter().map(|p| p.xyz).collect();
-    timings.push(("ground", t0.elapsed().as_secs_f64() * 1e3));
-    t0 = now();
+    laps.lap("ground");
 
     let forward = rec.frames[reg[0]]
         .camera_to_world
@@ -262,7 +256,7 @@ pub fn groundwork(rec: &Reconstruction, o: &LocalizeOptions) -> Result<Groundwor
             100.0 * bev.valid_share()
         ));
     }
-    timings.push(("bev", t0.elapsed().as_secs_f64() * 1e3));
+    laps.lap("bev");
     Ok(Groundwork {
         plane,
         height,
@@ -272,7 +266,7 @@ pub fn groundwork(rec: &Reconstruction, o: &LocalizeOptions) -> Result<Groundwor
         cell,
         bev,
         warnings,
-        timings_ms: timings,
+        timings_ms: laps.timings,
     })
 }
 
@@ -302,7 +296,7 @@ pub fn localize(
     if tiles.len() == 1 {
         warnings.push("gallery: a single tile, so retrieval cannot rank anything".into());
     }
-    let mut laps = Laps::new(std::mem::take(&mut gw.timings_ms));
+    let mut laps = crate::timings::Laps::after(std::mem::take(&mut gw.timings_ms));
     cancel(progress("retrieval", 0.25))?;
     let retrieved = retrieve(&gw, tiles, descriptors, o, evidence)?;
     laps.lap("retrieval");

@@ -3,30 +3,13 @@
 //! round and, after the last, each frame's place.
 
 use super::*;
+use crate::timings::Laps;
 
 /// What a round aligns from: each tile's retrieval similarity and the scale it implies and,
 /// after a refinement, the north-up BEV at the known scale (metres per local unit).
 pub(super) struct Query {
     pub best: Vec<(f32, f64)>,
     pub north_up: Option<(Bev, f64)>,
-}
-
-/// The stages' timings: each lap's milliseconds since the last.
-pub(super) struct Laps {
-    pub timings: Vec<(&'static str, f64)>,
-    t0: web_time::Instant,
-}
-
-impl Laps {
-    pub(super) fn new(timings: Vec<(&'static str, f64)>) -> Self {
-        Laps { timings, t0: now() }
-    }
-
-    pub(super) fn lap(&mut self, name: &'static str) {
-        self.timings
-            .push((name, self.t0.elapsed().as_secs_f64() * 1e3));
-        self.t0 = now();
-    }
 }
 
 /// The points of the first and of the second half of the clip (frames before `split` and

@@ -15,6 +15,7 @@ use super::{
     Clip, Engine, FrameReconstruction, Point, Progress, ReconstructError, Reconstruction, tracks,
 };
 use crate::metrics::median;
+use crate::timings::Laps;
 use nalgebra::{Matrix3, Vector2, Vector3};
 
 /// Shortest baseline, over the plane's distance, of a planar pair's homography pose; below it the
@@ -113,29 +114,36 @@ fn strongest(f: &Features, n: usize) -> Features {
     }
 }
 
-fn now() -> web_time::Instant {
-    web_time::Instant::now()
+/// An error for each frame whose size is not the first frame's.
+fn size_errors(clip: &Clip, names: &[String]) -> Vec<Option<String>> {
+    let (w, h) = clip.frames[0].dimensions();
+    let wrong = |(f, img): (usize, &image::RgbImage)| {
+        (img.dimensions() != (w, h)).then(|| {
+            format!(
+                "{}: {}×{} pixels, but the clip's first frame is {w}×{h}",
+                names[f],
+                img.width(),
+                img.height()
+            )
+        })
+    };
+    clip.frames.iter().enumerate().map(wrong).collect()
 }
 
 impl ClassicalEngine {
-    /// The whole engine, synchronously.
+    /// The whole engine, synchronously: features, matching, verification, registration and
+    /// densification, each a lap; a frame that fails a step carries why.
     pub fn run(
         &self,
         clip: &Clip,
         progress: &mut Progress<'_>,
     ) -> Result<Reconstruction, ReconstructError> {
-        let o = &self.options;
         let n = clip.frames.len();
         if n < 2 {
             return Err(ReconstructError::TooFewFrames(n));
         }
-        let mut timings = Vec::new();
+        let mut laps = Laps::after(Vec::new());
         let mut warnings = Vec::new();
-        let mut t0 = now();
-        let mut lap = |name, t0: &mut web_time::Instant| {
-            timings.push((name, t0.elapsed().as_secs_f64() * 1e3));
-            *t0 = now();
-        };
         let mut step = |name: &str, share: f64| {
             if progress(name, share) {
                 Ok(())
@@ -145,60 +153,23 @@ impl ClassicalEngine {
         };
         let name = |f: usize| clip.names.get(f).cloned().unwrap_or(format!("frame {f}"));
         let names: Vec<String> = (0..n).map(name).collect();
-        let (w, h) = clip.frames[0].dimensions();
-        let mut errors: Vec<Option<String>> = clip
-            .frames
-            .iter()
-            .enumerate()
-            .map(|(f, img)| {
-                (img.dimensions() != (w, h)).then(|| {
-                    format!(
-                        "{}: {}×{} pixels, but the clip's first frame is {w}×{h}",
-                        names[f],
-                        img.width(),
-                        img.height()
-                    )
-                })
-            })
-            .collect();
+        let mut errors = size_errors(clip, &names);
 
         step("features", 0.0)?;
-        let feats: Vec<Features> = crate::par::map(n, |f| {
-            if errors[f].is_some() {
-                return Features::default();
-            }
-            orb(&image::imageops::grayscale(&clip.frames[f]), &o.orb)
-        });
-        for (f, ft) in feats.iter().enumerate() {
-            if errors[f].is_none() && ft.keypoints.len() < o.min_inliers {
-                errors[f] = Some(format!(
-                    "{}: {} features (textureless or blank?)",
-                    names[f],
-                    ft.keypoints.len()
-                ));
-            }
-        }
-        let uv: Vec<Vec<Vector2<f64>>> = feats
-            .iter()
-            .map(|ft| {
-                ft.keypoints
-                    .iter()
-                    .map(|k| Vector2::new(f64::from(k.x), f64::from(k.y)))
-                    .collect()
-            })
-            .collect();
-        lap("features", &mut t0);
+        let (feats, uv) = self.features(clip, &mut errors, &names);
+        laps.lap("features");
 
         step("matching", 0.2)?;
         let ok: Vec<usize> = (0..n).filter(|&f| errors[f].is_none()).collect();
         let candidates = self.candidate_pairs(&ok, &feats);
         let raw: Vec<Vec<(usize, usize)>> = crate::par::map(candidates.len(), |i| {
             let (a, b) = candidates[i];
-            match_features(&feats[a], &feats[b], &o.matching)
+            match_features(&feats[a], &feats[b], &self.options.matching)
         });
-        lap("matching", &mut t0);
+        laps.lap("matching");
 
         step("verification", 0.35)?;
+        let (w, h) = clip.frames[0].dimensions();
         let intr = match clip.hfov_deg {
             Some(hfov) => Intrinsics::from_hfov(w, h, hfov),
             None => self.focal_search(w, h, &candidates, &raw, &uv),
@@ -209,55 +180,27 @@ impl ClassicalEngine {
         .into_iter()
         .flatten()
         .collect();
-        let mut degree = vec![0usize; n];
-        for p in &pairs {
-            degree[p.frames.0] += 1;
-            degree[p.frames.1] += 1;
-        }
-        for &f in &ok {
-            if degree[f] == 0 {
-                errors[f] = Some(format!(
-                    "{}: no other frame shares {} verified matches with it",
-                    names[f], o.min_inliers
-                ));
-            }
-        }
-        let loops = pairs
-            .iter()
-            .filter(|p| p.frames.1 - p.frames.0 > o.window)
-            .count();
-        lap("verification", &mut t0);
+        self.unconnected(&pairs, &ok, &mut errors, &names);
+        laps.lap("verification");
 
         step("registration", 0.45)?;
-        let counts: Vec<usize> = feats.iter().map(|f| f.keypoints.len()).collect();
-        let matches: Vec<_> = pairs
-            .iter()
-            .map(|p| (p.frames, p.inliers.clone()))
-            .collect();
-        let tracks = tracks::build(&counts, &matches);
-        let settings = Settings {
-            pnp_threshold_px: 4.0,
-            min_pnp_inliers: 12,
-            max_reprojection_px: 4.0,
-            min_angle_deg: 1.0,
-            refine_focal: clip.hfov_deg.is_none(),
-            seed: o.seed,
-        };
-        let sparse = register(tracks, &feats, &uv, &pairs, intr, &settings, &names)
-            .map_err(ReconstructError::NoInitialPair)?;
+        let sparse = self.registration(clip, (&feats, &uv), &pairs, intr, &names)?;
         for (e, s) in errors.iter_mut().zip(&sparse.errors) {
             if e.is_none() {
                 e.clone_from(s);
             }
         }
-        if loops > 0 {
-            warnings.push(format!("{loops} loop-closure pair(s) verified"));
+        let window = self.options.window;
+        let loops = pairs.iter().filter(|p| p.frames.1 - p.frames.0 > window);
+        match loops.count() {
+            0 => {}
+            loops => warnings.push(format!("{loops} loop-closure pair(s) verified")),
         }
-        lap("registration", &mut t0);
+        laps.lap("registration");
 
         step("densification", 0.65)?;
         let (points, depth) = self.densify(clip, &sparse);
-        lap("densification", &mut t0);
+        laps.lap("densification");
         step("done", 1.0)?;
 
         let frames = (0..n)
@@ -282,8 +225,94 @@ impl ClassicalEngine {
             points,
             sparse: sparse.points.iter().flatten().copied().collect(),
             warnings,
-            timings_ms: timings,
+            timings_ms: laps.timings,
         })
+    }
+
+    /// ORB features of every frame that has no error yet (a frame with too few gets one), and
+    /// their keypoints as points.
+    fn features(
+        &self,
+        clip: &Clip,
+        errors: &mut [Option<String>],
+        names: &[String],
+    ) -> (Vec<Features>, Vec<Vec<Vector2<f64>>>) {
+        let o = &self.options;
+        let feats: Vec<Features> = crate::par::map(clip.frames.len(), |f| {
+            if errors[f].is_some() {
+                return Features::default();
+            }
+            orb(&image::imageops::grayscale(&clip.frames[f]), &o.orb)
+        });
+        for (f, ft) in feats.iter().enumerate() {
+            if errors[f].is_none() && ft.keypoints.len() < o.min_inliers {
+                errors[f] = Some(format!(
+                    "{}: {} features (textureless or blank?)",
+                    names[f],
+                    ft.keypoints.len()
+                ));
+            }
+        }
+        let uv = feats
+            .iter()
+            .map(|ft| {
+                ft.keypoints
+                    .iter()
+                    .map(|k| Vector2::new(f64::from(k.x), f64::from(k.y)))
+                    .collect()
+            })
+            .collect();
+        (feats, uv)
+    }
+
+    /// An error for each frame of `ok` that no verified pair joins to another.
+    fn unconnected(
+        &self,
+        pairs: &[PairGeometry],
+        ok: &[usize],
+        errors: &mut [Option<String>],
+        names: &[String],
+    ) {
+        let mut degree = vec![0usize; errors.len()];
+        for p in pairs {
+            degree[p.frames.0] += 1;
+            degree[p.frames.1] += 1;
+        }
+        for &f in ok {
+            if degree[f] == 0 {
+                errors[f] = Some(format!(
+                    "{}: no other frame shares {} verified matches with it",
+                    names[f], self.options.min_inliers
+                ));
+            }
+        }
+    }
+
+    /// Incremental registration of the verified pairs' tracks, then bundle adjustment.
+    fn registration(
+        &self,
+        clip: &Clip,
+        (feats, uv): (&[Features], &[Vec<Vector2<f64>>]),
+        pairs: &[PairGeometry],
+        intr: Intrinsics,
+        names: &[String],
+    ) -> Result<Sparse, ReconstructError> {
+        let counts: Vec<usize> = feats.iter().map(|f| f.keypoints.len()).collect();
+        let matches: Vec<_> = pairs
+            .iter()
+            .map(|p| (p.frames, p.inliers.clone()))
+            .collect();
+        let tracks = tracks::build(&counts, &matches);
+        let settings = Settings {
+            pnp_threshold_px: 4.0,
+            min_pnp_inliers: 12,
+            max_reprojection_px: 4.0,
+            min_angle_deg: 1.0,
+            refine_focal: clip.hfov_deg.is_none(),
+            seed: self.options.seed,
+        };
+        register(tracks, feats, uv, pairs, intr, &settings, names)
+            .map_err(ReconstructError::NoInitialPair)
     }
 
     /// Each frame with its next `window` frames, plus the farther pairs whose strongest features

@@ -146,77 +146,130 @@ fn deeper_than(v: &Val, limit: usize) -> bool {
 
 /// Run the pickle, returning the root object.
 pub(crate) fn unpickle(p: &[u8]) -> Result<Val, String> {
-    let mut stack: Vec<Val> = Vec::new();
-    let mut memo: HashMap<u64, Val> = HashMap::new();
-    let mut copied = 0usize;
-    let mut i = 0usize;
-    let eof = || "pickle ends unexpectedly".to_string();
-    let take = |i: &mut usize, n: usize| -> Result<&[u8], String> {
-        let s = i
-            .checked_add(n)
-            .and_then(|e| p.get(*i..e))
-            .ok_or_else(eof)?;
-        *i += n;
-        Ok(s)
+    let mut m = Machine {
+        p,
+        i: 0,
+        stack: Vec::new(),
+        memo: HashMap::new(),
+        copied: 0,
     };
-    let pop = |stack: &mut Vec<Val>| {
-        stack
+    loop {
+        m.check_limits()?;
+        match m.take(1)?[0] {
+            b'.' => return m.pop(), // STOP
+            op => m.step(op)?,
+        }
+    }
+}
+
+/// The pickle machine: the bytes and where it reads, its stack and memo, and how many values
+/// the memo has copied so far.
+struct Machine<'a> {
+    p: &'a [u8],
+    i: usize,
+    stack: Vec<Val>,
+    memo: HashMap<u64, Val>,
+    copied: usize,
+}
+
+impl<'a> Machine<'a> {
+    fn check_limits(&self) -> Result<(), String> {
+        if self.copied > COPY_LIMIT {
+            return Err("pickle expands beyond the size of a state dict".into());
+        }
+        if self.stack.len() > STACK_LIMIT || self.memo.len() > MEMO_LIMIT {
+            return Err(format!(
+                "pickle holds more than {STACK_LIMIT} values on its stack or {MEMO_LIMIT} in its memo at byte {}: not a state dict",
+                self.i
+            ));
+        }
+        Ok(())
+    }
+
+    fn take(&mut self, n: usize) -> Result<&'a [u8], String> {
+        let p = self.p;
+        let s = self
+            .i
+            .checked_add(n)
+            .and_then(|e| p.get(self.i..e))
+            .ok_or_else(eof)?;
+        self.i += n;
+        Ok(s)
+    }
+
+    fn u32(&mut self) -> Result<u32, String> {
+        let s = self.take(4)?;
+        Ok(u32::from_le_bytes([s[0], s[1], s[2], s[3]]))
+    }
+
+    fn line(&mut self) -> Result<String, String> {
+        let rest = &self.p[self.i..];
+        let end = rest.iter().position(|&c| c == b'\n').ok_or_else(eof)?;
+        let s = String::from_utf8_lossy(&rest[..end]).into_owned();
+        self.i += end + 1;
+        Ok(s)
+    }
+
+    fn pop(&mut self) -> Result<Val, String> {
+        self.stack
             .pop()
             .ok_or_else(|| "pickle stack underflow".to_string())
-    };
-    let pop_mark = |stack: &mut Vec<Val>| -> Result<Vec<Val>, String> {
-        let m = stack
+    }
+
+    fn pop_mark(&mut self) -> Result<Vec<Val>, String> {
+        let m = self
+            .stack
             .iter()
             .rposition(|v| matches!(v, Val::Mark))
             .ok_or("pickle MARK missing")?;
-        let items = stack.split_off(m + 1);
-        stack.pop();
+        let items = self.stack.split_off(m + 1);
+        self.stack.pop();
         Ok(items)
-    };
-    let line = |i: &mut usize| -> Result<String, String> {
-        let end = p[*i..].iter().position(|&c| c == b'\n').ok_or_else(eof)?;
-        let s = String::from_utf8_lossy(&p[*i..*i + end]).into_owned();
-        *i += end + 1;
-        Ok(s)
-    };
-    loop {
-        if copied > COPY_LIMIT {
-            return Err("pickle expands beyond the size of a state dict".into());
-        }
-        if stack.len() > STACK_LIMIT || memo.len() > MEMO_LIMIT {
-            return Err(format!(
-                "pickle holds more than {STACK_LIMIT} values on its stack or {MEMO_LIMIT} in its memo at byte {i}: not a state dict"
-            ));
-        }
-        let op = *p.get(i).ok_or_else(eof)?;
-        i += 1;
+    }
+
+    /// One opcode other than STOP.
+    fn step(&mut self, op: u8) -> Result<(), String> {
         match op {
-            0x80 => {
-                take(&mut i, 1)?; // PROTO
+            0x80 => drop(self.take(1)?), // PROTO
+            0x95 => drop(self.take(8)?), // FRAME
+            b'(' | b'N' | 0x88 | 0x89 | b')' | b']' | b'}' | b'K' | b'M' | b'J' | 0x8a | b'G'
+            | b'X' | 0x8c | b'B' | b'C' | 0x8e | b'c' => {
+                let v = self.value(op)?;
+                self.stack.push(v)
             }
-            0x95 => {
-                take(&mut i, 8)?; // FRAME
+            b'q' | b'r' | 0x94 => self.put(op)?,
+            b'h' | b'j' => self.get(op)?,
+            b't' | 0x85..=0x87 | b'l' | b'a' | b'e' | b's' | b'u' => self.container(op)?,
+            0x93 | b'Q' | b'R' => {
+                let v = self.object(op)?;
+                self.stack.push(v)
             }
-            b'.' => return pop(&mut stack),         // STOP
-            b'(' => stack.push(Val::Mark),          // MARK
-            b'N' => stack.push(Val::None),          // NONE
-            0x88 | 0x89 => stack.push(Val::Bool),   // NEWTRUE / NEWFALSE
-            b')' => stack.push(Val::Tuple(vec![])), // EMPTY_TUPLE
-            b']' => stack.push(Val::List(vec![])),  // EMPTY_LIST
-            b'}' => stack.push(Val::Dict(vec![])),  // EMPTY_DICT
-            b'K' => stack.push(Val::Int(take(&mut i, 1)?[0] as i64)), // BININT1
+            // BUILD (the state of an OrderedDict / Parameter, not needed) and POP.
+            b'b' | b'0' => drop(self.pop()?),
+            other => return Err(format!("unsupported pickle opcode 0x{other:02x}")),
+        }
+        Ok(())
+    }
+
+    /// The value a constant, number, string or GLOBAL opcode pushes.
+    fn value(&mut self, op: u8) -> Result<Val, String> {
+        Ok(match op {
+            b'(' => Val::Mark,
+            b'N' => Val::None,
+            0x88 | 0x89 => Val::Bool, // NEWTRUE / NEWFALSE
+            b')' => Val::Tuple(vec![]),
+            b']' => Val::List(vec![]),
+            b'}' => Val::Dict(vec![]),
+            b'K' => Val::Int(self.take(1)?[0] as i64), // BININT1
             b'M' => {
-                let s = take(&mut i, 2)?;
-                stack.push(Val::Int(u16::from_le_bytes([s[0], s[1]]) as i64))
+                let s = self.take(2)?;
+                Val::Int(u16::from_le_bytes([s[0], s[1]]) as i64)
             }
-            b'J' => {
-                let s = take(&mut i, 4)?;
-                stack.push(Val::Int(i32::from_le_bytes([s[0], s[1], s[2], s[3]]) as i64))
-            }
+            b'J' => Val::Int(self.u32()? as i32 as i64),
             0x8a => {
                 // LONG1
-                let n = take(&mut i, 1)?[0] as usize;
-                let s = take(&mut i, n)?;
+                let n = self.take(1)?[0] as usize;
+                let s = self.take(n)?;
                 let mut v: i64 = 0;
                 for (k, byte) in s.iter().enumerate().take(8) {
                     v |= (*byte as i64) << (8 * k);
@@ -224,154 +277,149 @@ pub(crate) fn unpickle(p: &[u8]) -> Result<Val, String> {
                 if n > 0 && n < 8 && s[n - 1] & 0x80 != 0 {
                     v -= 1i64 << (8 * n);
                 }
-                stack.push(Val::Int(v))
+                Val::Int(v)
             }
             b'G' => {
-                take(&mut i, 8)?;
-                stack.push(Val::Float)
-            }
-            b'X' | 0x8c | b'B' | b'C' | 0x8e => {
-                // BINUNICODE, SHORT_BINUNICODE, BINBYTES, SHORT_BINBYTES, BINBYTES8
-                let n = match op {
-                    0x8c | b'C' => take(&mut i, 1)?[0] as usize,
-                    0x8e => {
-                        let s = take(&mut i, 8)?;
-                        u64::from_le_bytes([s[0], s[1], s[2], s[3], s[4], s[5], s[6], s[7]])
-                            as usize
-                    }
-                    _ => {
-                        let s = take(&mut i, 4)?;
-                        u32::from_le_bytes([s[0], s[1], s[2], s[3]]) as usize
-                    }
-                };
-                let s = take(&mut i, n)?;
-                stack.push(if op == b'X' || op == 0x8c {
-                    Val::Str(String::from_utf8_lossy(s).into_owned())
-                } else {
-                    Val::Other
-                })
+                self.take(8)?;
+                Val::Float
             }
             b'c' => {
                 // GLOBAL "module\nname\n"
-                let m = line(&mut i)?;
-                let n = line(&mut i)?;
-                stack.push(Val::Global(format!("{m}.{n}")))
+                let m = self.line()?;
+                let n = self.line()?;
+                Val::Global(format!("{m}.{n}"))
             }
-            0x93 => {
-                // STACK_GLOBAL
-                let n = pop(&mut stack)?;
-                let m = pop(&mut stack)?;
-                match (m, n) {
-                    (Val::Str(m), Val::Str(n)) => stack.push(Val::Global(format!("{m}.{n}"))),
-                    _ => return Err("STACK_GLOBAL needs two strings".into()),
-                }
-            }
-            b'q' => {
-                let k = take(&mut i, 1)?[0] as u64;
-                let v = stack.last().ok_or("BINPUT on empty stack")?;
-                copied += nodes(v, COPY_LIMIT);
-                memo.insert(k, v.clone());
-            }
-            b'r' => {
-                let s = take(&mut i, 4)?;
-                let k = u32::from_le_bytes([s[0], s[1], s[2], s[3]]) as u64;
-                let v = stack.last().ok_or("LONG_BINPUT on empty stack")?;
-                copied += nodes(v, COPY_LIMIT);
-                memo.insert(k, v.clone());
-            }
-            0x94 => {
-                // MEMOIZE
-                let k = memo.len() as u64;
-                let v = stack.last().ok_or("MEMOIZE on empty stack")?;
-                copied += nodes(v, COPY_LIMIT);
-                memo.insert(k, v.clone());
-            }
-            b'h' | b'j' => {
-                let k = if op == b'h' {
-                    take(&mut i, 1)?[0] as u64
-                } else {
-                    let s = take(&mut i, 4)?;
-                    u32::from_le_bytes([s[0], s[1], s[2], s[3]]) as u64
+            _ => {
+                // BINUNICODE, SHORT_BINUNICODE, BINBYTES, SHORT_BINBYTES, BINBYTES8
+                let n = match op {
+                    0x8c | b'C' => self.take(1)?[0] as usize,
+                    0x8e => {
+                        let s = self.take(8)?;
+                        u64::from_le_bytes([s[0], s[1], s[2], s[3], s[4], s[5], s[6], s[7]])
+                            as usize
+                    }
+                    _ => self.u32()? as usize,
                 };
-                let v = memo.get(&k).ok_or("pickle memo key missing")?;
-                // Memo references are copied: bound the total copied size (memo bombs).
-                copied += nodes(v, COPY_LIMIT);
-                if copied > COPY_LIMIT {
-                    return Err("pickle expands beyond the size of a state dict".into());
+                let s = self.take(n)?;
+                if op == b'X' || op == 0x8c {
+                    Val::Str(String::from_utf8_lossy(s).into_owned())
+                } else {
+                    Val::Other
                 }
-                stack.push(v.clone())
             }
-            b't' => {
-                let items = pop_mark(&mut stack)?;
-                shallow(&items, i)?;
-                stack.push(Val::Tuple(items))
-            }
+        })
+    }
+
+    /// BINPUT, LONG_BINPUT, MEMOIZE: the top of the stack into the memo.
+    fn put(&mut self, op: u8) -> Result<(), String> {
+        let (k, name) = match op {
+            b'q' => (self.take(1)?[0] as u64, "BINPUT"),
+            b'r' => (self.u32()? as u64, "LONG_BINPUT"),
+            _ => (self.memo.len() as u64, "MEMOIZE"),
+        };
+        let v = self
+            .stack
+            .last()
+            .ok_or_else(|| format!("{name} on empty stack"))?;
+        self.copied += nodes(v, COPY_LIMIT);
+        self.memo.insert(k, v.clone());
+        Ok(())
+    }
+
+    /// BINGET, LONG_BINGET: a memo value onto the stack.
+    fn get(&mut self, op: u8) -> Result<(), String> {
+        let k = if op == b'h' {
+            self.take(1)?[0] as u64
+        } else {
+            self.u32()? as u64
+        };
+        let v = self.memo.get(&k).ok_or("pickle memo key missing")?;
+        // Memo references are copied: bound the total copied size (memo bombs).
+        self.copied += nodes(v, COPY_LIMIT);
+        if self.copied > COPY_LIMIT {
+            return Err("pickle expands beyond the size of a state dict".into());
+        }
+        let v = v.clone();
+        self.stack.push(v);
+        Ok(())
+    }
+
+    /// Tuples, lists and dicts built or extended from the stack.
+    fn container(&mut self, op: u8) -> Result<(), String> {
+        let at = self.i;
+        let items = match op {
+            b't' | b'l' | b'e' | b'u' => self.pop_mark()?,
             0x85..=0x87 => {
                 let n = (op - 0x84) as usize;
-                let at = stack.len().checked_sub(n).ok_or("pickle stack underflow")?;
-                let items = stack.split_off(at);
-                shallow(&items, i)?;
-                stack.push(Val::Tuple(items))
+                let start = self
+                    .stack
+                    .len()
+                    .checked_sub(n)
+                    .ok_or("pickle stack underflow")?;
+                self.stack.split_off(start)
             }
-            b'l' => {
-                let items = pop_mark(&mut stack)?;
-                shallow(&items, i)?;
-                stack.push(Val::List(items))
+            b'a' => vec![self.pop()?],
+            _ => {
+                let v = self.pop()?;
+                let k = self.pop()?;
+                vec![k, v]
             }
+        };
+        shallow(&items, at)?;
+        match op {
+            b't' | 0x85..=0x87 => self.stack.push(Val::Tuple(items)),
+            b'l' => self.stack.push(Val::List(items)),
             b'a' | b'e' => {
-                let items = if op == b'a' {
-                    vec![pop(&mut stack)?]
-                } else {
-                    pop_mark(&mut stack)?
-                };
-                shallow(&items, i)?;
-                if let Some(Val::List(l)) = stack.last_mut() {
+                if let Some(Val::List(l)) = self.stack.last_mut() {
                     l.extend(items);
                 }
             }
-            b's' | b'u' => {
-                let items = if op == b's' {
-                    let v = pop(&mut stack)?;
-                    let k = pop(&mut stack)?;
-                    vec![k, v]
-                } else {
-                    pop_mark(&mut stack)?
-                };
-                shallow(&items, i)?;
-                if let Some(Val::Dict(d)) = stack.last_mut() {
+            _ => {
+                if let Some(Val::Dict(d)) = self.stack.last_mut() {
                     let mut it = items.into_iter();
                     while let (Some(k), Some(v)) = (it.next(), it.next()) {
                         d.push((k, v));
                     }
                 }
             }
+        }
+        Ok(())
+    }
+
+    /// STACK_GLOBAL, BINPERSID and REDUCE: the object they make from the stack.
+    fn object(&mut self, op: u8) -> Result<Val, String> {
+        match op {
+            0x93 => {
+                let n = self.pop()?;
+                let m = self.pop()?;
+                match (m, n) {
+                    (Val::Str(m), Val::Str(n)) => Ok(Val::Global(format!("{m}.{n}"))),
+                    _ => Err("STACK_GLOBAL needs two strings".into()),
+                }
+            }
             b'Q' => {
                 // BINPERSID: ('storage', storage_class, key, location, numel)
-                let pid = pop(&mut stack)?;
-                let Val::Tuple(f) = pid else {
+                let Val::Tuple(f) = self.pop()? else {
                     return Err("persistent id is not a tuple".into());
                 };
                 match (f.get(1), f.get(2)) {
                     (Some(Val::Global(class)), Some(Val::Str(key))) => {
-                        stack.push(Val::Storage(storage_dtype(class), key.clone()))
+                        Ok(Val::Storage(storage_dtype(class), key.clone()))
                     }
-                    _ => return Err("unrecognised storage persistent id".into()),
+                    _ => Err("unrecognised storage persistent id".into()),
                 }
             }
-            b'R' => {
-                let args = pop(&mut stack)?;
-                let func = pop(&mut stack)?;
-                stack.push(reduce(func, args)?)
+            _ => {
+                let args = self.pop()?;
+                let func = self.pop()?;
+                reduce(func, args)
             }
-            b'b' => {
-                pop(&mut stack)?; // BUILD: state of an OrderedDict / Parameter, not needed
-            }
-            b'0' => {
-                pop(&mut stack)?;
-            }
-            other => return Err(format!("unsupported pickle opcode 0x{other:02x}")),
         }
     }
+}
+
+fn eof() -> String {
+    "pickle ends unexpectedly".to_string()
 }
 
 /// Flatten nested dicts into dotted names.
