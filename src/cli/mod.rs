@@ -7,7 +7,7 @@ use crate::{gallery, pipeline};
 use crate::{gpu, metrics, result::LocResult, scene};
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand, ValueEnum};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 mod bench;
@@ -305,123 +305,136 @@ pub fn main() -> ExitCode {
 
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
-        Command::Check { scene } => {
-            let s = scene::load(&scene)?;
-            if let scene::Gallery::Xyz(src) = &s.scene.gallery {
-                // Every tile is read and decoded: the gallery fails when none arrives.
-                let m =
-                    scene::xyz::mosaic(src, &scene::xyz::SceneTiles::new(s.files.as_ref(), src))
-                        .map_err(|e| {
-                            anyhow::anyhow!("{}: gallery.{}: {}", s.label, e.field, e.problem)
-                        })?;
-                for f in &m.failed {
-                    println!("warning: {f}");
-                }
-            }
-            let kind = match &s.scene.gallery {
-                scene::Gallery::Tiles { .. } => "tiles",
-                scene::Gallery::Xyz(_) => "xyz",
-                scene::Gallery::Geotiff(_) => "geotiff",
-            };
-            println!(
-                "{}: scene {:?}: {} frames, {} gallery candidates ({kind}), ground truth: {}",
-                scene.display(),
-                s.scene.name,
-                s.scene.frames.len(),
-                s.footprints.len(),
-                s.scene
-                    .ground_truth
-                    .as_ref()
-                    .map_or("none".into(), |g| format!("tile {}", g.tile_id)),
-            );
-        }
+        Command::Check { scene } => check(&scene),
         Command::Eval {
             scene,
             result,
             json,
-        } => {
-            let s = scene::load(&scene)?;
-            let label = result.display().to_string();
-            let text = std::fs::read_to_string(&result).with_context(|| label.clone())?;
-            let r = LocResult::from_json(&text, &label, &s.scene)?;
-            let m = metrics::aggregate(&[metrics::score(&s.scene, &s.footprints, &r, &label)?]);
-            if json {
-                println!("{}", serde_json::to_string_pretty(&m)?);
-            } else {
-                print!("{}", metrics::table(&m));
-            }
+        } => eval(&scene, &result, json),
+        Command::Synth(a) => synthetic::run(a),
+        Command::Localize(a) => localize::run(a),
+        Command::Reconstruct { scene, out, no_fov } => reconstruct(&scene, &out, no_fov),
+        Command::Bench(a) => bench::run(a),
+        Command::Vggt(a) => vggt::run(a),
+        Command::Serve(a) => serve::run(a),
+        Command::Device { backend } => device(backend),
+    }
+}
+
+/// `uavloc check`: the scene loads, and an XYZ gallery's tiles arrive.
+fn check(scene: &Path) -> Result<()> {
+    let s = scene::load(scene)?;
+    if let scene::Gallery::Xyz(src) = &s.scene.gallery {
+        // Every tile is read and decoded: the gallery fails when none arrives.
+        let m = scene::xyz::mosaic(src, &scene::xyz::SceneTiles::new(s.files.as_ref(), src))
+            .map_err(|e| anyhow::anyhow!("{}: gallery.{}: {}", s.label, e.field, e.problem))?;
+        for f in &m.failed {
+            println!("warning: {f}");
         }
-        Command::Synth(a) => synthetic::run(a)?,
-        Command::Localize(a) => localize::run(a)?,
-        Command::Reconstruct { scene, out, no_fov } => {
-            let s = scene::load(&scene)?;
-            let mut clip = s.clip().map_err(anyhow::Error::msg)?;
-            if no_fov {
-                clip.hfov_deg = None;
-            }
-            let t = web_time::Instant::now();
-            let r = ClassicalEngine::default().run(&clip, &mut |stage, share| {
-                eprint!("\r{:>3.0} % {stage:<16}", 100.0 * share);
-                true
-            })?;
-            eprintln!();
-            std::fs::create_dir_all(&out).with_context(|| out.display().to_string())?;
-            let ply = out.join("points.ply");
-            std::fs::write(&ply, export::ply(&r)).with_context(|| ply.display().to_string())?;
-            let cams = out.join("cameras.json");
-            let json = serde_json::to_string_pretty(&export::cameras_json(&r, &clip.names))?;
-            std::fs::write(&cams, json).with_context(|| cams.display().to_string())?;
-            let stages: Vec<String> = r
-                .timings_ms
-                .iter()
-                .map(|(n, ms)| format!("{n} {ms:.0} ms"))
-                .collect();
+    }
+    let kind = match &s.scene.gallery {
+        scene::Gallery::Tiles { .. } => "tiles",
+        scene::Gallery::Xyz(_) => "xyz",
+        scene::Gallery::Geotiff(_) => "geotiff",
+    };
+    println!(
+        "{}: scene {:?}: {} frames, {} gallery candidates ({kind}), ground truth: {}",
+        scene.display(),
+        s.scene.name,
+        s.scene.frames.len(),
+        s.footprints.len(),
+        s.scene
+            .ground_truth
+            .as_ref()
+            .map_or("none".into(), |g| format!("tile {}", g.tile_id)),
+    );
+    Ok(())
+}
+
+/// `uavloc eval`: a result's metrics against the scene's ground truth.
+fn eval(scene: &Path, result: &Path, json: bool) -> Result<()> {
+    let s = scene::load(scene)?;
+    let label = result.display().to_string();
+    let text = std::fs::read_to_string(result).with_context(|| label.clone())?;
+    let r = LocResult::from_json(&text, &label, &s.scene)?;
+    let m = metrics::aggregate(&[metrics::score(&s.scene, &s.footprints, &r, &label)?]);
+    if json {
+        println!("{}", serde_json::to_string_pretty(&m)?);
+    } else {
+        print!("{}", metrics::table(&m));
+    }
+    Ok(())
+}
+
+/// `uavloc reconstruct`: the classical engine's cameras and points, checked against synth.json
+/// when the scene has one.
+fn reconstruct(scene: &Path, out: &Path, no_fov: bool) -> Result<()> {
+    let s = scene::load(scene)?;
+    let mut clip = s.clip().map_err(anyhow::Error::msg)?;
+    if no_fov {
+        clip.hfov_deg = None;
+    }
+    let t = web_time::Instant::now();
+    let r = ClassicalEngine::default().run(&clip, &mut |stage, share| {
+        eprint!("\r{:>3.0} % {stage:<16}", 100.0 * share);
+        true
+    })?;
+    eprintln!();
+    std::fs::create_dir_all(out).with_context(|| out.display().to_string())?;
+    let ply = out.join("points.ply");
+    std::fs::write(&ply, export::ply(&r)).with_context(|| ply.display().to_string())?;
+    let cams = out.join("cameras.json");
+    let json = serde_json::to_string_pretty(&export::cameras_json(&r, &clip.names))?;
+    std::fs::write(&cams, json).with_context(|| cams.display().to_string())?;
+    let stages: Vec<String> = r
+        .timings_ms
+        .iter()
+        .map(|(n, ms)| format!("{n} {ms:.0} ms"))
+        .collect();
+    println!(
+        "{}/{} frames registered, focal {:.1} px, {} dense and {} sparse points in {:.2} s ({})",
+        r.registered().len(),
+        r.frames.len(),
+        r.frames[0].intrinsics.f,
+        r.points.len(),
+        r.sparse.len(),
+        t.elapsed().as_secs_f64(),
+        stages.join(", ")
+    );
+    for w in &r.warnings {
+        println!("warning: {w}");
+    }
+    if let Some(truth) = synth_cameras(&s) {
+        let est: Vec<_> = r.frames.iter().map(|f| f.camera_to_world).collect();
+        if let Some(a) = crate::reconstruct::align::pose_accuracy(&est, &truth) {
             println!(
-                "{}/{} frames registered, focal {:.1} px, {} dense and {} sparse points in {:.2} s ({})",
-                r.registered().len(),
-                r.frames.len(),
-                r.frames[0].intrinsics.f,
-                r.points.len(),
-                r.sparse.len(),
-                t.elapsed().as_secs_f64(),
-                stages.join(", ")
+                "against synth.json after Sim(3): {}/{} registered, rotation median {:.3}° (max {:.3}°), centre median {:.3} % (max {:.3} %) of the {:.0} m trajectory",
+                a.registered,
+                a.frames,
+                a.rotation_median_deg,
+                a.rotation_max_deg,
+                100.0 * a.center_median_rel,
+                100.0 * a.center_max_rel,
+                a.extent
             );
-            for w in &r.warnings {
-                println!("warning: {w}");
-            }
-            if let Some(truth) = synth_cameras(&s) {
-                let est: Vec<_> = r.frames.iter().map(|f| f.camera_to_world).collect();
-                if let Some(a) = crate::reconstruct::align::pose_accuracy(&est, &truth) {
-                    println!(
-                        "against synth.json after Sim(3): {}/{} registered, rotation median {:.3}° (max {:.3}°), centre median {:.3} % (max {:.3} %) of the {:.0} m trajectory",
-                        a.registered,
-                        a.frames,
-                        a.rotation_median_deg,
-                        a.rotation_max_deg,
-                        100.0 * a.center_median_rel,
-                        100.0 * a.center_max_rel,
-                        a.extent
-                    );
-                }
-            }
-            println!("wrote {} and {}", ply.display(), cams.display());
         }
-        Command::Bench(a) => bench::run(a)?,
-        Command::Vggt(a) => vggt::run(a)?,
-        Command::Serve(a) => serve::run(a)?,
-        Command::Device { backend } => {
-            let (device, name) = device_of(backend)?;
-            let got = pollster::block_on(gpu::selftest(&device)).map_err(anyhow::Error::msg)?;
-            let want = gpu::selftest_expected();
-            let ok = got
-                .iter()
-                .zip(&want)
-                .all(|(a, b)| (a - b).abs() <= 1e-4 * b.abs().max(1.0));
-            println!("adapter: {name}\nself-test: {got:?} (expected {want:?})");
-            if !ok {
-                bail!("self-test numbers differ from the expected ones");
-            }
-        }
+    }
+    println!("wrote {} and {}", ply.display(), cams.display());
+    Ok(())
+}
+
+/// `uavloc device`: burn's self-test on a backend.
+fn device(backend: Backend) -> Result<()> {
+    let (device, name) = device_of(backend)?;
+    let got = pollster::block_on(gpu::selftest(&device)).map_err(anyhow::Error::msg)?;
+    let want = gpu::selftest_expected();
+    let ok = got
+        .iter()
+        .zip(&want)
+        .all(|(a, b)| (a - b).abs() <= 1e-4 * b.abs().max(1.0));
+    println!("adapter: {name}\nself-test: {got:?} (expected {want:?})");
+    if !ok {
+        bail!("self-test numbers differ from the expected ones");
     }
     Ok(())
 }

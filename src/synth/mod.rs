@@ -295,98 +295,21 @@ pub fn generate_files(cfg: &SynthConfig) -> Result<(Synthesized, Files), SynthEr
     let sat_sun = light::sun(sat_deg[0], sat_deg[1]);
     let ortho = satellite_look(&world, cfg, sat_sun);
     lap("satellite look", &mut t);
-    let mut tiles = write_tiles(&ortho, &world, cfg, origin, "", [0.0, 0.0], out)?;
-    for k in 0..cfg.distractors {
-        let other = World::generate_town(
-            cfg.seed.wrapping_add(1000 * (k as u64 + 1)),
-            (cfg.size_m / 2.0).max(f64::from(cfg.tile_px) * cfg.tile_mpp * 1.8),
-            cfg.cell_m,
-            cfg.town,
-        );
-        let o = satellite_look(&other, cfg, sat_sun);
-        let shift = [3000.0 * (k as f64 + 1.0), -1500.0];
-        tiles.extend(write_tiles(
-            &o,
-            &other,
-            cfg,
-            origin,
-            &format!("d{}_", k + 1),
-            shift,
-            out,
-        )?);
-    }
+    let tiles = gallery_tiles(&ortho, &world, cfg, (origin, sat_sun), out)?;
     lap("gallery tiles", &mut t);
-
     let cameras = trajectory(&world, cfg);
-    let pyr = render::MaxPyramid::new(&world);
-    let uav_sun = light::sun(uav_deg[0], uav_deg[1]);
-    let shadow = look::shadows(&world, uav_sun, cfg.shadows.cast().0);
-    let light = render::Light {
-        sun: uav_sun,
-        shadow: &shadow,
-    };
-    let mut frames = Vec::new();
-    let mut truth = Vec::new();
-    let mut thumbs = Vec::new();
-    for (k, cam) in cameras.iter().enumerate() {
-        let r = render::render(&world, &pyr, &light, cam);
-        let img = degrade(r.rgb, cfg, k);
-        let rel = format!("frames/{k:03}.jpg");
-        save_jpeg(out, &img, &rel, 92)?;
-        if k % cameras.len().div_ceil(8).max(1) == 0 && thumbs.len() < 8 {
-            thumbs.push((img.clone(), false));
-        }
-        frames.push(Frame {
-            image: rel,
-            t: Some(k as f64 * 0.5),
-        });
-        let p = geo::from_east_north(origin, cam.center[0], cam.center[1]);
-        let (heading, pitch) = cam.heading_pitch();
-        truth.push(TruePose {
-            lat: p.lat,
-            lon: p.lon,
-            alt_m: cam.center[2],
-            heading_deg: heading,
-            pitch_deg: pitch,
-            roll_deg: 0.0,
-        });
-    }
+    let (frames, truth, mut thumbs) = uav_frames(&world, &cameras, cfg, (origin, uav_deg), out)?;
     lap("UAV frames", &mut t);
 
     let look = look_centroid(&cameras);
-    let nearest = |c: &[(String, f64, f64)]| {
-        c.iter()
-            .min_by(|a, b| {
-                ((a.1 - look[0]).hypot(a.2 - look[1]))
-                    .total_cmp(&(b.1 - look[0]).hypot(b.2 - look[1]))
-            })
-            .map(|t| t.0.clone())
-            .unwrap_or_default()
-    };
-    let own: Vec<(String, f64, f64)> = tiles
+    let own: Vec<(String, LatLon)> = tiles
         .iter()
         .filter(|t| !t.id.starts_with('d'))
-        .map(|t| {
-            let (e, n) = geo::east_north(origin, t.center);
-            (t.id.clone(), e, n)
-        })
+        .map(|t| (t.id.clone(), t.center))
         .collect();
-    let name = format!(
-        "{}-{:04}-{}",
-        match cfg.town {
-            Town::Standard => "town",
-            Town::Grid => "grid",
-            Town::Suburb => "suburb",
-        },
-        cfg.seed,
-        match cfg.trajectory {
-            Trajectory::Orbit => "orbit",
-            Trajectory::Flyover => "flyover",
-        }
-    );
     let scene = Scene {
         format: SCENE_FORMAT.into(),
-        name: name.clone(),
+        name: scene_name(cfg),
         frames,
         video: None,
         camera: Some(crate::scene::Camera {
@@ -394,48 +317,24 @@ pub fn generate_files(cfg: &SynthConfig) -> Result<(Synthesized, Files), SynthEr
         }),
         gallery: Gallery::Tiles { tiles },
         ground_truth: Some(GroundTruth {
-            tile_id: nearest(&own),
-            frames: truth.clone(),
+            tile_id: nearest(&own, origin, look),
+            frames: truth,
         }),
     };
     write(out, "scene.json", scene.to_json().into_bytes());
-    // Contact sheet: frames, then the true tile (framed) and the other tiles of the site.
-    if let Gallery::Tiles { tiles } = &scene.gallery {
-        let gt = &scene
-            .ground_truth
-            .as_ref()
-            .map(|g| g.tile_id.clone())
-            .unwrap_or_default();
-        let mut site: Vec<&Tile> = tiles.iter().filter(|t| !t.id.starts_with('d')).collect();
-        site.sort_by_key(|t| t.id != *gt);
-        for t in site.into_iter().take(8) {
-            let bytes = out.get(&t.image).map(Vec::as_slice).unwrap_or_default();
-            let img = image::load_from_memory(bytes).map_err(|source| SynthError::Image {
-                path: t.image.clone().into(),
-                source,
-            })?;
-            thumbs.push((img.to_rgb8(), t.id == *gt));
-        }
-        let sheet = crate::sheet::contact_sheet(&thumbs, 200, 8);
-        save_jpeg(out, &sheet, "contact.jpg", 85)?;
-    }
-    // A variant of the scene over another gallery of the same world, its true tile the
+    contact_sheet(&scene, &mut thumbs, out)?;
+    // Variants of the scene over other galleries of the same world, each's true tile the
     // candidate nearest the clip's look point.
     let variant = |suffix: &str, gallery: Gallery, cands: &[crate::scene::Footprint]| {
-        let near: Vec<(String, f64, f64)> = cands
-            .iter()
-            .map(|c| {
-                let (e, n) = geo::east_north(origin, c.center);
-                (c.id.clone(), e, n)
-            })
-            .collect();
+        let near: Vec<(String, LatLon)> = cands.iter().map(|c| (c.id.clone(), c.center)).collect();
+        let truth = scene.ground_truth.as_ref().map(|g| GroundTruth {
+            tile_id: nearest(&near, origin, look),
+            frames: g.frames.clone(),
+        });
         Scene {
-            name: format!("{name}-{suffix}"),
+            name: format!("{}-{suffix}", scene.name),
             gallery,
-            ground_truth: Some(GroundTruth {
-                tile_id: nearest(&near),
-                frames: truth.clone(),
-            }),
+            ground_truth: truth,
             ..scene.clone()
         }
     };
@@ -494,6 +393,134 @@ pub fn generate_files(cfg: &SynthConfig) -> Result<(Synthesized, Files), SynthEr
         timings,
     };
     Ok((s, files))
+}
+
+/// The site's gallery tiles cut from `ortho`, then each distractor town's, lit by the
+/// satellite's sun, 3 km apart east of the site.
+fn gallery_tiles(
+    ortho: &RgbImage,
+    world: &World,
+    cfg: &SynthConfig,
+    (origin, sat_sun): (LatLon, Vec3),
+    out: &mut Files,
+) -> Result<Vec<Tile>, SynthError> {
+    let mut tiles = write_tiles(ortho, world, cfg, origin, "", [0.0, 0.0], out)?;
+    for k in 0..cfg.distractors {
+        let other = World::generate_town(
+            cfg.seed.wrapping_add(1000 * (k as u64 + 1)),
+            (cfg.size_m / 2.0).max(f64::from(cfg.tile_px) * cfg.tile_mpp * 1.8),
+            cfg.cell_m,
+            cfg.town,
+        );
+        let o = satellite_look(&other, cfg, sat_sun);
+        let shift = [3000.0 * (k as f64 + 1.0), -1500.0];
+        let prefix = format!("d{}_", k + 1);
+        tiles.extend(write_tiles(&o, &other, cfg, origin, &prefix, shift, out)?);
+    }
+    Ok(tiles)
+}
+
+/// The clip: each camera's frame rendered under the UAV's sun and degraded, its true pose, and
+/// up to 8 of the frames for the contact sheet.
+#[allow(clippy::type_complexity)]
+fn uav_frames(
+    world: &World,
+    cameras: &[Camera],
+    cfg: &SynthConfig,
+    (origin, uav_deg): (LatLon, [f64; 2]),
+    out: &mut Files,
+) -> Result<(Vec<Frame>, Vec<TruePose>, Vec<(RgbImage, bool)>), SynthError> {
+    let pyr = render::MaxPyramid::new(world);
+    let uav_sun = light::sun(uav_deg[0], uav_deg[1]);
+    let shadow = look::shadows(world, uav_sun, cfg.shadows.cast().0);
+    let light = render::Light {
+        sun: uav_sun,
+        shadow: &shadow,
+    };
+    let mut frames = Vec::new();
+    let mut truth = Vec::new();
+    let mut thumbs = Vec::new();
+    for (k, cam) in cameras.iter().enumerate() {
+        let r = render::render(world, &pyr, &light, cam);
+        let img = degrade(r.rgb, cfg, k);
+        let rel = format!("frames/{k:03}.jpg");
+        save_jpeg(out, &img, &rel, 92)?;
+        if k % cameras.len().div_ceil(8).max(1) == 0 && thumbs.len() < 8 {
+            thumbs.push((img.clone(), false));
+        }
+        frames.push(Frame {
+            image: rel,
+            t: Some(k as f64 * 0.5),
+        });
+        let p = geo::from_east_north(origin, cam.center[0], cam.center[1]);
+        let (heading, pitch) = cam.heading_pitch();
+        truth.push(TruePose {
+            lat: p.lat,
+            lon: p.lon,
+            alt_m: cam.center[2],
+            heading_deg: heading,
+            pitch_deg: pitch,
+            roll_deg: 0.0,
+        });
+    }
+    Ok((frames, truth, thumbs))
+}
+
+/// `town-0001-orbit` and the like.
+fn scene_name(cfg: &SynthConfig) -> String {
+    let town = match cfg.town {
+        Town::Standard => "town",
+        Town::Grid => "grid",
+        Town::Suburb => "suburb",
+    };
+    let trajectory = match cfg.trajectory {
+        Trajectory::Orbit => "orbit",
+        Trajectory::Flyover => "flyover",
+    };
+    format!("{town}-{:04}-{trajectory}", cfg.seed)
+}
+
+/// The id of the tile (of `(id, centre)`) whose centre is nearest `look` (east/north metres
+/// from `origin`); empty when there is none.
+fn nearest(tiles: &[(String, LatLon)], origin: LatLon, look: [f64; 2]) -> String {
+    let dist = |c: LatLon| {
+        let (e, n) = geo::east_north(origin, c);
+        (e - look[0]).hypot(n - look[1])
+    };
+    tiles
+        .iter()
+        .min_by(|a, b| dist(a.1).total_cmp(&dist(b.1)))
+        .map(|t| t.0.clone())
+        .unwrap_or_default()
+}
+
+/// contact.jpg: `thumbs` (frames), then the true tile (framed) and the other tiles of the site.
+fn contact_sheet(
+    scene: &Scene,
+    thumbs: &mut Vec<(RgbImage, bool)>,
+    out: &mut Files,
+) -> Result<(), SynthError> {
+    let Gallery::Tiles { tiles } = &scene.gallery else {
+        return Ok(());
+    };
+    let gt = &scene
+        .ground_truth
+        .as_ref()
+        .map(|g| g.tile_id.clone())
+        .unwrap_or_default();
+    let mut site: Vec<&Tile> = tiles.iter().filter(|t| !t.id.starts_with('d')).collect();
+    site.sort_by_key(|t| t.id != *gt);
+    for t in site.into_iter().take(8) {
+        let bytes = out.get(&t.image).map(Vec::as_slice).unwrap_or_default();
+        let img = image::load_from_memory(bytes).map_err(|source| SynthError::Image {
+            path: t.image.clone().into(),
+            source,
+        })?;
+        thumbs.push((img.to_rgb8(), t.id == *gt));
+    }
+    let sheet = crate::sheet::contact_sheet(thumbs, 200, 8);
+    save_jpeg(out, &sheet, "contact.jpg", 85)?;
+    Ok(())
 }
 
 /// The satellite orthophoto of `w`: the gallery's season and roof tints, lit by the satellite's

@@ -210,7 +210,7 @@ struct Layout {
     spp: usize,
     /// The alpha sample in the output, and whether it is associated (premultiplied).
     alpha: Option<(usize, bool)>,
-    /// Decode as MINISBLACK (see [`read`]).
+    /// Decode as MINISBLACK (see [`decode`]).
     as_grey: bool,
 }
 
@@ -231,16 +231,42 @@ enum Colour {
 /// it another colour interpretation, as GDAL does for a 4th NIR band) masks the image; other
 /// extra bands, such as NIR, are dropped. Associated (premultiplied) alpha is divided out.
 pub fn read(bytes: &[u8], file: &str) -> Result<Ortho, GeoTiffError> {
-    let fail_at = |at: String| GeoTiffError::Truncated {
-        file: file.into(),
-        at,
-    };
     // The size is checked from IFD 0 before the decoder, which reads the chunk tables.
-    let Header {
-        width,
-        height,
-        photometric_at,
-    } = check_header(bytes, file)?;
+    let header = checked_header(bytes, file)?;
+    let mut dec =
+        Decoder::new(Cursor::new(bytes)).map_err(|e| tiff_error(e, file, "IFD 0", bytes.len()))?;
+    let mut tags = Tags {
+        dec: &mut dec,
+        file,
+        len: bytes.len(),
+    };
+    let georef = read_georef(&mut tags)?;
+    let layout = read_layout(&mut tags)?;
+    let nodata = tags
+        .ascii(Tag::GdalNodata)?
+        .and_then(|s| {
+            s.trim_matches(|c: char| c == '\0' || c.is_whitespace())
+                .parse::<f64>()
+                .ok()
+        })
+        .filter(|v| (0.0..=255.0).contains(v) && v.fract() == 0.0)
+        .map(|v| v as u8);
+    check_chunks(&mut tags)?;
+    let samples = decode(dec, bytes, file, &header, &layout)?;
+    let (rgb, valid) = colours(&samples, &layout, nodata);
+    Ok(Ortho {
+        width: header.width,
+        height: header.height,
+        rgb,
+        valid,
+        georef,
+    })
+}
+
+/// IFD 0's header, refused when the image is empty or over [`MAX_PIXELS`].
+fn checked_header(bytes: &[u8], file: &str) -> Result<Header, GeoTiffError> {
+    let header = check_header(bytes, file)?;
+    let (width, height) = (header.width, header.height);
     if width == 0 || height == 0 {
         return Err(GeoTiffError::Decode {
             file: file.into(),
@@ -254,50 +280,48 @@ pub fn read(bytes: &[u8], file: &str) -> Result<Ortho, GeoTiffError> {
             height,
         });
     }
-    let mut dec =
-        Decoder::new(Cursor::new(bytes)).map_err(|e| tiff_error(e, file, "IFD 0", bytes.len()))?;
-    let mut tags = Tags {
-        dec: &mut dec,
-        file,
-        len: bytes.len(),
-    };
-    let georef = read_georef(&mut tags)?;
-    let Layout {
-        colour,
-        spp,
-        alpha,
-        as_grey,
-    } = read_layout(&mut tags)?;
+    Ok(header)
+}
 
-    let nodata = tags
-        .ascii(Tag::GdalNodata)?
-        .and_then(|s| {
-            s.trim_matches(|c: char| c == '\0' || c.is_whitespace())
-                .parse::<f64>()
-                .ok()
-        })
-        .filter(|v| (0.0..=255.0).contains(v) && v.fract() == 0.0)
-        .map(|v| v as u8);
-    check_chunks(&mut tags)?;
+/// Every pixel's samples as stored, and how to index them.
+struct Samples {
+    data: Vec<u8>,
+    pixels: usize,
+    spp: usize,
+    planar: bool,
+}
 
+impl Samples {
+    fn at(&self, p: usize, s: usize) -> u8 {
+        if self.planar {
+            self.data[s * self.pixels + p]
+        } else {
+            self.data[p * self.spp + s]
+        }
+    }
+}
+
+/// The image's 8-bit samples, decoded by the `tiff` crate.
+fn decode(
+    dec: Decoder<Cursor<&[u8]>>,
+    bytes: &[u8],
+    file: &str,
+    header: &Header,
+    layout: &Layout,
+) -> Result<Samples, GeoTiffError> {
     // Work around the `tiff` crate (0.11): it cannot decode palette images, and for RGB with
     // non-alpha extra samples it drops them before undoing the horizontal predictor (garbage).
     // Relabelled MINISBLACK (in a copy), it returns every sample as stored.
-    let patched;
-    if as_grey {
-        let at = photometric_at.ok_or_else(|| GeoTiffError::UnsupportedSampleFormat {
-            file: file.into(),
-            detail: "palette or RGB+extra bands with a non-SHORT PhotometricInterpretation".into(),
-        })?;
-        let mut copy = bytes.to_vec();
-        let one = if bytes[0] == b'I' { [1, 0] } else { [0, 1] };
-        copy[at..at + 2].copy_from_slice(&one);
-        patched = copy;
-        dec = Decoder::new(Cursor::new(&patched[..]))
-            .map_err(|e| tiff_error(e, file, "IFD 0", bytes.len()))?;
-    }
-
-    let n = width as usize * height as usize;
+    let patched = match layout.as_grey {
+        true => Some(relabelled_grey(bytes, file, header)?),
+        false => None,
+    };
+    let dec = match &patched {
+        Some(copy) => Decoder::new(Cursor::new(&copy[..]))
+            .map_err(|e| tiff_error(e, file, "IFD 0", bytes.len()))?,
+        None => dec,
+    };
+    let (n, spp) = (header.width as usize * header.height as usize, layout.spp);
     let mut limits = Limits::default();
     limits.decoding_buffer_size = limits.decoding_buffer_size.max(n * spp + 1024);
     let mut dec = dec.with_limits(limits);
@@ -311,40 +335,57 @@ pub fn read(bytes: &[u8], file: &str) -> Result<Ortho, GeoTiffError> {
         });
     };
     if data.len() < n * spp {
-        return Err(fail_at(format!(
-            "image data: decoded {} of {} bytes",
-            data.len(),
-            n * spp
-        )));
+        return Err(GeoTiffError::Truncated {
+            file: file.into(),
+            at: format!("image data: decoded {} of {} bytes", data.len(), n * spp),
+        });
     }
     let planar = dec
         .find_tag_unsigned::<u16>(Tag::PlanarConfiguration)
         .ok()
         .flatten()
         == Some(2);
-    let sample = |p: usize, s: usize| {
-        if planar {
-            data[s * n + p]
-        } else {
-            data[p * spp + s]
-        }
-    };
+    Ok(Samples {
+        data,
+        pixels: n,
+        spp,
+        planar,
+    })
+}
 
+/// A copy of the file with PhotometricInterpretation MINISBLACK.
+fn relabelled_grey(bytes: &[u8], file: &str, header: &Header) -> Result<Vec<u8>, GeoTiffError> {
+    let at = header
+        .photometric_at
+        .ok_or_else(|| GeoTiffError::UnsupportedSampleFormat {
+            file: file.into(),
+            detail: "palette or RGB+extra bands with a non-SHORT PhotometricInterpretation".into(),
+        })?;
+    let mut copy = bytes.to_vec();
+    let one = if bytes[0] == b'I' { [1, 0] } else { [0, 1] };
+    copy[at..at + 2].copy_from_slice(&one);
+    Ok(copy)
+}
+
+/// Each pixel's RGB and whether it holds data (not `nodata` in every band, alpha not 0), with
+/// associated alpha divided out.
+fn colours(s: &Samples, layout: &Layout, nodata: Option<u8>) -> (Vec<u8>, Vec<bool>) {
+    let (n, alpha) = (s.pixels, layout.alpha);
     let mut rgb = Vec::with_capacity(n * 3);
     let mut valid = Vec::with_capacity(n);
     for p in 0..n {
-        let mut c = match &colour {
-            Colour::Grey => [sample(p, 0); 3],
-            Colour::Palette(map) => map[usize::from(sample(p, 0))],
-            Colour::Rgb => [sample(p, 0), sample(p, 1), sample(p, 2)],
-            Colour::YCbCr => ycbcr_to_rgb(sample(p, 0), sample(p, 1), sample(p, 2)),
+        let mut c = match &layout.colour {
+            Colour::Grey => [s.at(p, 0); 3],
+            Colour::Palette(map) => map[usize::from(s.at(p, 0))],
+            Colour::Rgb => [s.at(p, 0), s.at(p, 1), s.at(p, 2)],
+            Colour::YCbCr => ycbcr_to_rgb(s.at(p, 0), s.at(p, 1), s.at(p, 2)),
         };
         let mut ok = true;
         if let Some(nd) = nodata {
-            ok = (0..spp).any(|s| Some(s) != alpha.map(|a| a.0) && sample(p, s) != nd);
+            ok = (0..s.spp).any(|b| Some(b) != alpha.map(|a| a.0) && s.at(p, b) != nd);
         }
         if let Some((a, associated)) = alpha {
-            let a = sample(p, a);
+            let a = s.at(p, a);
             ok &= a != 0;
             if associated && a != 0 && a != 255 {
                 c = c.map(|v| {
@@ -355,13 +396,7 @@ pub fn read(bytes: &[u8], file: &str) -> Result<Ortho, GeoTiffError> {
         rgb.extend_from_slice(&c);
         valid.push(ok);
     }
-    Ok(Ortho {
-        width,
-        height,
-        rgb,
-        valid,
-        georef,
-    })
+    (rgb, valid)
 }
 
 /// Ground metres per pixel at the image centre (geometric mean of the east and north sizes):

@@ -279,27 +279,7 @@ pub(super) fn read_layout(t: &mut Tags) -> Result<Layout, GeoTiffError> {
         file: file.into(),
         detail,
     };
-    let compression = t
-        .u16s(Tag::Compression)?
-        .and_then(|v| v.first().copied())
-        .unwrap_or(1);
-    // None, LZW, JPEG, deflate (2 codes), PackBits: what this build of `tiff` decodes.
-    if ![1, 5, 7, 8, 32946, 32773].contains(&compression) {
-        let name = match compression {
-            6 => "old-style JPEG",
-            34887 => "LERC",
-            34925 => "LZMA",
-            50000 => "ZSTD",
-            50001 => "WebP",
-            50002 => "JPEG XL",
-            2..=4 => "CCITT fax",
-            _ => "unknown",
-        };
-        return Err(GeoTiffError::UnsupportedCompression {
-            file: t.file.into(),
-            compression: format!("{name}, code {compression}"),
-        });
-    }
+    check_compression(t)?;
     let spp = t
         .u16s(Tag::SamplesPerPixel)?
         .and_then(|v| v.first().copied())
@@ -326,36 +306,7 @@ pub(super) fn read_layout(t: &mut Tags) -> Result<Layout, GeoTiffError> {
             )
         }));
     }
-    let colour = match photometric {
-        Some(0 | 1) if spp >= 3 => Colour::Rgb,
-        Some(0 | 1) => Colour::Grey,
-        Some(2) => Colour::Rgb,
-        Some(6) => Colour::YCbCr,
-        Some(3) => {
-            let map = t
-                .u16s(Tag::ColorMap)?
-                .filter(|m| m.len() == 3 * 256)
-                .ok_or_else(|| unsupported("palette image without a 256-entry ColorMap".into()))?;
-            Colour::Palette(
-                (0..256)
-                    .map(|i| [0, 256, 512].map(|c| (map[c + i] >> 8) as u8))
-                    .collect(),
-            )
-        }
-        other => {
-            let name = match other {
-                Some(4) => "transparency mask",
-                Some(5) => "CMYK",
-                Some(8..=10) => "CIE L*a*b*",
-                _ => "unknown",
-            };
-            return Err(unsupported(format!(
-                "photometric interpretation {} ({name}); convert with gdal_translate -expand rgb \
-                 or to RGB",
-                other.map_or("missing".into(), |p| p.to_string())
-            )));
-        }
-    };
+    let colour = colour_model(t, photometric, spp)?;
     // The decoder returns all samples of MINISBLACK but only the colour samples of RGB and
     // YCbCr, plus an alpha extra sample if it is the first.
     let out = match colour {
@@ -400,6 +351,76 @@ pub(super) fn read_layout(t: &mut Tags) -> Result<Layout, GeoTiffError> {
         spp: out,
         alpha,
         as_grey,
+    })
+}
+
+/// Refuses a compression this build of `tiff` does not decode, naming it.
+fn check_compression(t: &mut Tags) -> Result<(), GeoTiffError> {
+    let compression = t
+        .u16s(Tag::Compression)?
+        .and_then(|v| v.first().copied())
+        .unwrap_or(1);
+    // None, LZW, JPEG, deflate (2 codes), PackBits: what this build of `tiff` decodes.
+    if ![1, 5, 7, 8, 32946, 32773].contains(&compression) {
+        let name = match compression {
+            6 => "old-style JPEG",
+            34887 => "LERC",
+            34925 => "LZMA",
+            50000 => "ZSTD",
+            50001 => "WebP",
+            50002 => "JPEG XL",
+            2..=4 => "CCITT fax",
+            _ => "unknown",
+        };
+        return Err(GeoTiffError::UnsupportedCompression {
+            file: t.file.into(),
+            compression: format!("{name}, code {compression}"),
+        });
+    }
+    Ok(())
+}
+
+/// The colour model of `photometric` (PhotometricInterpretation) with `spp` samples a pixel;
+/// a palette's map read.
+fn colour_model(
+    t: &mut Tags,
+    photometric: Option<u16>,
+    spp: usize,
+) -> Result<Colour, GeoTiffError> {
+    let file = t.file;
+    let unsupported = |detail: String| GeoTiffError::UnsupportedSampleFormat {
+        file: file.into(),
+        detail,
+    };
+    Ok(match photometric {
+        Some(0 | 1) if spp >= 3 => Colour::Rgb,
+        Some(0 | 1) => Colour::Grey,
+        Some(2) => Colour::Rgb,
+        Some(6) => Colour::YCbCr,
+        Some(3) => {
+            let map = t
+                .u16s(Tag::ColorMap)?
+                .filter(|m| m.len() == 3 * 256)
+                .ok_or_else(|| unsupported("palette image without a 256-entry ColorMap".into()))?;
+            Colour::Palette(
+                (0..256)
+                    .map(|i| [0, 256, 512].map(|c| (map[c + i] >> 8) as u8))
+                    .collect(),
+            )
+        }
+        other => {
+            let name = match other {
+                Some(4) => "transparency mask",
+                Some(5) => "CMYK",
+                Some(8..=10) => "CIE L*a*b*",
+                _ => "unknown",
+            };
+            return Err(unsupported(format!(
+                "photometric interpretation {} ({name}); convert with gdal_translate -expand rgb \
+                 or to RGB",
+                other.map_or("missing".into(), |p| p.to_string())
+            )));
+        }
     })
 }
 
