@@ -19,6 +19,16 @@ pub struct SuiteRun {
 }
 
 impl SuiteRun {
+    /// The rows of variant `k` that `pick` selects; `None` when there are none.
+    pub fn rows_of(&self, k: usize, pick: &dyn Fn(&SceneRow) -> bool) -> Option<Vec<&SceneRow>> {
+        let rows: Vec<&SceneRow> = self
+            .rows
+            .iter()
+            .filter(|r| r.variant == k && pick(r))
+            .collect();
+        (!rows.is_empty()).then_some(rows)
+    }
+
     /// The seed of a row's scene.
     pub fn seed(&self, r: &SceneRow) -> Option<u64> {
         let k = self.prepared.iter().position(|p| p.name == r.scene)?;
@@ -189,14 +199,9 @@ pub fn group_tables(run: &SuiteRun, groups: &[Group]) -> Vec<Value> {
     let mut table = Vec::new();
     for (k, v) in run.variants.iter().enumerate() {
         for (kind, pick) in groups {
-            let rows: Vec<&SceneRow> = run
-                .rows
-                .iter()
-                .filter(|r| r.variant == k && pick(r))
-                .collect();
-            if rows.is_empty() {
+            let Some(rows) = run.rows_of(k, pick) else {
                 continue;
-            }
+            };
             let scores: Vec<_> = rows.iter().filter_map(|r| r.score.clone()).collect();
             let m = metrics::aggregate(&scores);
             let (scored, n) = (scores.len(), rows.len());
@@ -247,14 +252,9 @@ pub fn appearance_summary(run: &SuiteRun) -> Vec<Value> {
     let mut out = Vec::new();
     for (k, v) in run.variants.iter().enumerate() {
         for (split, pick) in split_groups(run) {
-            let rows: Vec<&SceneRow> = run
-                .rows
-                .iter()
-                .filter(|r| r.variant == k && pick(r))
-                .collect();
-            if rows.is_empty() {
+            let Some(rows) = run.rows_of(k, &pick) else {
                 continue;
-            }
+            };
             let answers: Vec<Answer> = rows
                 .iter()
                 .map(|r| appearance::answer(r, grid(r)))

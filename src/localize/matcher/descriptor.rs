@@ -194,31 +194,38 @@ pub fn region_positions(
     {
         return regions;
     }
-    let reach = half_side * std::f64::consts::SQRT_2;
+    let (s, c) = theta.sin_cos();
+    for (i, dx, dy) in valid_within(f, centre, half_side * std::f64::consts::SQRT_2) {
+        let u = (c * dx - s * dy) / half_side;
+        let v = (s * dx + c * dy) / half_side;
+        if u.abs() > 1.0 || v.abs() > 1.0 {
+            continue;
+        }
+        for r in regions_of(u, v) {
+            regions[r].push(i);
+        }
+    }
+    regions
+}
+
+/// The valid pixels of `f` in the square of half-side `reach` around `centre`: each index and
+/// its pixel centre's offset from `centre`, row by row.
+fn valid_within(
+    f: &FeatureMap,
+    centre: [f64; 2],
+    reach: f64,
+) -> impl Iterator<Item = (usize, f64, f64)> + '_ {
     let x0 = (centre[0] - reach).floor().max(0.0) as usize;
     let y0 = (centre[1] - reach).floor().max(0.0) as usize;
     let x1 = ((centre[0] + reach).ceil().max(0.0) as usize).min(f.width);
     let y1 = ((centre[1] + reach).ceil().max(0.0) as usize).min(f.height);
-    let (s, c) = theta.sin_cos();
-    for y in y0..y1 {
-        for x in x0..x1 {
+    (y0..y1).flat_map(move |y| {
+        (x0..x1).filter_map(move |x| {
             let i = y * f.width + x;
-            if !f.valid[i] {
-                continue;
-            }
-            let dx = x as f64 + 0.5 - centre[0];
-            let dy = y as f64 + 0.5 - centre[1];
-            let u = (c * dx - s * dy) / half_side;
-            let v = (s * dx + c * dy) / half_side;
-            if u.abs() > 1.0 || v.abs() > 1.0 {
-                continue;
-            }
-            for r in regions_of(u, v) {
-                regions[r].push(i);
-            }
-        }
-    }
-    regions
+            let (dx, dy) = (x as f64 + 0.5 - centre[0], y as f64 + 0.5 - centre[1]);
+            f.valid[i].then_some((i, dx, dy))
+        })
+    })
 }
 
 /// The `[channels, positions]` matrix (row-major) of a feature map at the given positions.
@@ -357,33 +364,21 @@ fn polar_cells(f: &FeatureMap, centre: [f64; 2], half_side: f64) -> PolarCells {
         return pc;
     }
     let reach = RINGS as f64 * RING_STEP * half_side;
-    let x0 = (centre[0] - reach).floor().max(0.0) as usize;
-    let y0 = (centre[1] - reach).floor().max(0.0) as usize;
-    let x1 = ((centre[0] + reach).ceil().max(0.0) as usize).min(f.width);
-    let y1 = ((centre[1] + reach).ceil().max(0.0) as usize).min(f.height);
     let plane = f.width * f.height;
     let sector = 2.0 * std::f64::consts::PI / ROTATIONS as f64;
-    for y in y0..y1 {
-        for x in x0..x1 {
-            let i = y * f.width + x;
-            if !f.valid[i] {
-                continue;
-            }
-            let dx = x as f64 + 0.5 - centre[0];
-            let dy = y as f64 + 0.5 - centre[1];
-            let ring = ((dx * dx + dy * dy).sqrt() / (half_side * RING_STEP)) as usize;
-            if ring >= RINGS {
-                continue;
-            }
-            let sec = ((dy.atan2(dx).rem_euclid(2.0 * std::f64::consts::PI) / sector) as usize)
-                .min(ROTATIONS - 1);
-            let cell = ring * ROTATIONS + sec;
-            pc.counts[cell] += 1.0;
-            let sums = &mut pc.sums[cell * f.channels..(cell + 1) * f.channels];
-            for (c, s) in sums.iter_mut().enumerate() {
-                let v = f.data[c * plane + i].max(GEM_EPS) as f64;
-                *s += v * v * v;
-            }
+    for (i, dx, dy) in valid_within(f, centre, reach) {
+        let ring = ((dx * dx + dy * dy).sqrt() / (half_side * RING_STEP)) as usize;
+        if ring >= RINGS {
+            continue;
+        }
+        let sec = ((dy.atan2(dx).rem_euclid(2.0 * std::f64::consts::PI) / sector) as usize)
+            .min(ROTATIONS - 1);
+        let cell = ring * ROTATIONS + sec;
+        pc.counts[cell] += 1.0;
+        let sums = &mut pc.sums[cell * f.channels..(cell + 1) * f.channels];
+        for (c, s) in sums.iter_mut().enumerate() {
+            let v = f.data[c * plane + i].max(GEM_EPS) as f64;
+            *s += v * v * v;
         }
     }
     pc
