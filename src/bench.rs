@@ -272,13 +272,7 @@ pub fn run(
                             &mut |_, _| true,
                         )
                     });
-                    let r = pipeline::result(
-                        &s.scene,
-                        rec,
-                        loc.as_ref().map_err(String::as_str),
-                        tiles,
-                        &[],
-                    );
+                    let r = pipeline::result(&s.scene, rec, loc.as_ref(), tiles, &[]);
                     SceneRow {
                         scene: p.name.clone(),
                         variant: k,
@@ -291,7 +285,7 @@ pub fn run(
                         mosaic_lead: loc.as_ref().ok().and_then(|l| l.mosaic_lead),
                         offset_m: mean_offset(&s.scene, &r),
                         seconds: rec_s + t.elapsed().as_secs_f64(),
-                        error: loc.err(),
+                        error: loc.err().map(|e| e.to_string()),
                     }
                 }
             };
@@ -375,13 +369,7 @@ pub fn gallery_size(
             }) {
                 retrieval = retrieval.min(ms / 1e3);
             }
-            let r = pipeline::result(
-                &s.scene,
-                &rec,
-                loc.as_ref().map_err(String::as_str),
-                &tiles[..n],
-                &[],
-            );
+            let r = pipeline::result(&s.scene, &rec, loc.as_ref(), &tiles[..n], &[]);
             score = crate::metrics::score(&s.scene, &s.footprints, &r, "result").ok();
         }
         rows.push(SizeRow {

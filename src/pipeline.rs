@@ -1,7 +1,7 @@
 //! A whole run on one scene: reconstruct the clip, localize it against the gallery, and answer
 //! in the result format, with the trajectory as GeoJSON.
 
-use crate::localize::{GalleryTile, Localization};
+use crate::localize::{GalleryTile, Localization, LocalizeError};
 use crate::reconstruct::{AnyEngine, Reconstruction};
 use crate::result::{FramePose, LocResult, RESULT_FORMAT, Ranked};
 use crate::scene::Scene;
@@ -11,7 +11,7 @@ use crate::scene::Scene;
 pub fn result(
     scene: &Scene,
     rec: &Reconstruction,
-    loc: Result<&Localization, &str>,
+    loc: Result<&Localization, &LocalizeError>,
     tiles: &[GalleryTile],
     timings_ms: &[(&str, f64)],
 ) -> LocResult {
@@ -144,11 +144,21 @@ pub fn csv(r: &LocResult) -> String {
     out
 }
 
+/// Why a run gave no result at all (a localization that fails still gives one: its frames
+/// carry why, [`SceneRun::localization`]).
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    #[error("{0}")]
+    Gallery(String),
+    #[error(transparent)]
+    Reconstruct(#[from] crate::reconstruct::ReconstructError),
+}
+
 /// Everything a run on a scene produced.
 pub struct SceneRun {
     pub result: LocResult,
     pub reconstruction: Reconstruction,
-    pub localization: Result<Localization, String>,
+    pub localization: Result<Localization, LocalizeError>,
     pub tiles: Vec<GalleryTile>,
     pub warnings: Vec<String>,
 }
@@ -163,9 +173,9 @@ pub fn run_scene(
     opts: &crate::localize::LocalizeOptions,
     cache: &std::path::Path,
     progress: &mut dyn FnMut(&str, f64) -> bool,
-) -> Result<SceneRun, String> {
+) -> Result<SceneRun, RunError> {
     let t = web_time::Instant::now();
-    let (tiles, warnings) = crate::gallery::load(s)?;
+    let (tiles, warnings) = crate::gallery::load(s).map_err(RunError::Gallery)?;
     let (descriptors, cached) = crate::gallery::descriptors(&tiles, cache);
     let gallery = Gallery {
         tiles,
@@ -200,7 +210,7 @@ pub async fn run(
     gallery: Gallery,
     opts: &crate::localize::LocalizeOptions,
     progress: &mut dyn FnMut(&str, f64) -> bool,
-) -> Result<SceneRun, String> {
+) -> Result<SceneRun, RunError> {
     let Gallery {
         tiles,
         descriptors,
@@ -210,8 +220,7 @@ pub async fn run(
     let t = web_time::Instant::now();
     let rec = engine
         .reconstruct(clip, &mut |stage, share| progress(stage, 0.6 * share))
-        .await
-        .map_err(|e| e.to_string())?;
+        .await?;
     let reconstruct_ms = t.elapsed().as_secs_f64() * 1e3;
     let t = web_time::Instant::now();
     progress("ground plane", 0.6);
@@ -254,13 +263,7 @@ pub async fn run(
     timings.push(("localize", localize_ms));
     timings.push(("total", reconstruct_ms + localize_ms));
     warnings.extend(rec.warnings.iter().cloned());
-    let result = result(
-        &s.scene,
-        &rec,
-        loc.as_ref().map_err(String::as_str),
-        &tiles,
-        &timings,
-    );
+    let result = result(&s.scene, &rec, loc.as_ref(), &tiles, &timings);
     Ok(SceneRun {
         result,
         reconstruction: rec,

@@ -423,7 +423,7 @@ fn vggt_engine_runs_the_pipeline_end_to_end() {
         run.warnings
     );
     assert!(
-        outcome.is_some_and(|e| e.starts_with(vggt_fixture::SCENE_OUTCOME)),
+        outcome.is_some_and(|e| e.to_string().starts_with(vggt_fixture::SCENE_OUTCOME)),
         "{outcome:?}"
     );
 }

@@ -293,9 +293,10 @@ fn print_split(variant: &str, split: Split, m: &Value, answers: &[Answer]) {
     for right in [true, false] {
         let picked: Vec<&Answer> = answers.iter().filter(|a| a.right == right).collect();
         let conf: Vec<f64> = picked.iter().filter_map(|a| a.confidence).collect();
-        let high = conf.iter().filter(|&&c| c >= 0.3).count();
+        let sure = crate::localize::LocalizeOptions::default().warn_below;
+        let high = conf.iter().filter(|&&c| c >= sure).count();
         println!(
-            "  {} answers: {}, {}, {high} at ≥ 0.3",
+            "  {} answers: {}, {}, {high} at ≥ {sure}",
             if right { "right" } else { "wrong" },
             picked.len(),
             range(&conf)

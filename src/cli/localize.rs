@@ -70,7 +70,7 @@ pub(super) fn run(a: Args) -> Result<()> {
         ..with_matcher(matcher)?
     };
     opts.validate()
-        .map_err(|e| anyhow::anyhow!("--{}", e.replacen('_', "-", 1)))?;
+        .map_err(|e| anyhow::anyhow!("--{}", e.to_string().replacen('_', "-", 1)))?;
     check_out(&out)?;
     let s = scene::load(&scene)?;
     let mut clip = s.clip().map_err(anyhow::Error::msg)?;

@@ -61,23 +61,15 @@ pub(super) fn agreeing_hypotheses(
     picks.into_iter().map(|p| p.0).collect()
 }
 
-/// Tiles of the overall ranking that the first round aligns (under their nearest altitude
-/// hypotheses), and tiles each altitude hypothesis brings by its own retrieval: at most
-/// 7 × 5 + 7 × 3 = 56 alignments (docs/RESULTS.md, "Results on the standard suite", for the counts tried).
-pub(super) const RANKED: usize = 7;
-pub(super) const PER_ALTITUDE: usize = 3;
-/// Altitude hypotheses each ranked tile is aligned under: those nearest its retrieval's scale.
-const ALTITUDES_ALIGNED: usize = 5;
-
 /// The first round's (tile, metres per unit) pairs: each of `ranked` (tile, its best retrieval
-/// scale) under the `ALTITUDES_ALIGNED` altitude hypotheses (`altitude_ms`, metres per unit)
-/// nearest that scale, and each altitude hypothesis's `each` best tiles by its own retrieval;
+/// scale) under the `(near, each).0` altitude hypotheses (`altitude_ms`, metres per unit)
+/// nearest that scale, and each altitude hypothesis's `(near, each).1` best tiles by its own retrieval;
 /// each pair at the scale that altitude's retrieval implies for that tile, none twice.
 pub(super) fn first_round_jobs(
     per_altitude: &[Vec<(f32, f64)>],
     altitude_ms: &[f64],
     ranked: &[(usize, f64)],
-    each: usize,
+    (near, each): (usize, usize),
 ) -> Vec<Job> {
     let mut pairs: Vec<(usize, usize)> = Vec::new();
     for &(i, m) in ranked {
@@ -88,7 +80,7 @@ pub(super) fn first_round_jobs(
                 .abs()
                 .total_cmp(&(altitude_ms[b] / m).ln().abs())
         });
-        pairs.extend(alts.into_iter().take(ALTITUDES_ALIGNED).map(|a| (i, a)));
+        pairs.extend(alts.into_iter().take(near).map(|a| (i, a)));
     }
     for a in 0..altitude_ms.len() {
         let sims: Vec<f32> = per_altitude.iter().map(|v| v[a].0).collect();

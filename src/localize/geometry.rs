@@ -104,11 +104,11 @@ pub(super) fn raster_of(b: &Bev) -> Raster {
     }
 }
 
-pub(super) fn cancel(go_on: bool) -> Result<(), String> {
+pub(super) fn cancel(go_on: bool) -> Result<(), LocalizeError> {
     if go_on {
         Ok(())
     } else {
-        Err("cancelled".into())
+        Err(LocalizeError::Cancelled)
     }
 }
 

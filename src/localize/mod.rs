@@ -35,6 +35,28 @@ use retrieval::*;
 use round::*;
 pub use validate::Validation;
 
+/// Why the localizer gave no answer. The messages name what was missing or wrong.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum LocalizeError {
+    /// The progress callback asked to stop.
+    #[error("cancelled")]
+    Cancelled,
+    /// A user-set option out of its range ([`LocalizeOptions::validate`]).
+    #[error("{0}")]
+    Options(String),
+    /// No ground plane or BEV could be made of the reconstruction ([`groundwork`]).
+    #[error("{0}")]
+    Ground(String),
+    /// The gallery's tiles, descriptors or an engine's evidence do not fit together.
+    #[error("{0}")]
+    Gallery(String),
+    #[error("no candidate tile could be aligned with the BEV")]
+    NothingAligned,
+    /// A geometric degeneracy inside the rounds (an unaligned choice, a refined BEV without axes).
+    #[error("{0}")]
+    Degenerate(&'static str),
+}
+
 /// A gallery tile with its geography.
 pub struct GalleryTile {
     pub id: String,
@@ -59,6 +81,16 @@ pub struct LocalizeOptions {
     /// Places (best-scored first) whose confirmation is weighed before the answer is chosen
     /// (1: the validation's choice alone).
     pub contenders: usize,
+    /// Tiles of the overall ranking that the first round aligns, each under its
+    /// `altitudes_aligned` nearest altitude hypotheses, and tiles each altitude hypothesis brings
+    /// by its own retrieval: at most 7 × 5 + 7 × 3 = 56 alignments. Counts tried on the standard
+    /// suite (docs/RESULTS.md, "Results on the standard suite"): facts about that suite.
+    pub ranked: usize,
+    pub per_altitude: usize,
+    pub altitudes_aligned: usize,
+    /// An answer below this confidence carries a warning naming what was weak (0.3, set on the
+    /// standard suite's right and wrong answers: docs/RESULTS.md, "Confidence").
+    pub warn_below: f64,
     pub seed: u64,
     /// How a candidate tile is aligned with the BEV.
     pub matcher: Matcher,
@@ -74,7 +106,8 @@ pub struct LocalizeOptions {
 /// hypotheses, masked NCC of gradients), the learned one ([`matcher::learned`]: XFeat matches
 /// and RANSAC, the placement then scored by the same NCC without search), or both (the learned
 /// placement where its matches agree, the correlation's otherwise).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
 #[cfg_attr(not(target_arch = "wasm32"), derive(clap::ValueEnum))]
 pub enum Matcher {
     Correlation,
@@ -92,6 +125,10 @@ impl Default for LocalizeOptions {
             max_bev_px: 1024,
             near_heights: 2.5,
             contenders: 3,
+            ranked: 7,
+            per_altitude: 3,
+            altitudes_aligned: 5,
+            warn_below: 0.3,
             seed: 11,
             matcher: Matcher::Correlation,
             learned: None,
@@ -103,18 +140,31 @@ impl Default for LocalizeOptions {
 impl LocalizeOptions {
     /// The one check of user-set options, for the command line and the page alike: a message
     /// naming the option and its range.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), LocalizeError> {
+        let bad = |m: String| Err(LocalizeError::Options(m));
         if !(1..=100).contains(&self.top_k) {
-            return Err(format!(
+            return bad(format!(
                 "top_k {}: candidates aligned must be 1–100",
                 self.top_k
             ));
         }
+        if self.ranked == 0 || self.altitudes_aligned == 0 {
+            return bad(format!(
+                "ranked {} and altitudes_aligned {}: at least one tile under one altitude",
+                self.ranked, self.altitudes_aligned
+            ));
+        }
+        if !(0.0..=1.0).contains(&self.warn_below) {
+            return bad(format!(
+                "warn_below {}: a confidence in 0–1",
+                self.warn_below
+            ));
+        }
         if self.refine > 3 {
-            return Err(format!("refine {}: at most 3 iterations", self.refine));
+            return bad(format!("refine {}: at most 3 iterations", self.refine));
         }
         if self.matcher != Matcher::Correlation && self.learned.is_none() {
-            return Err(format!(
+            return bad(format!(
                 "matcher {:?}: the XFeat weights are not loaded ({})",
                 self.matcher,
                 crate::xfeat::WEIGHTS_HINT
@@ -202,7 +252,7 @@ impl Groundwork {
 
 /// Fits the ground plane and draws the first BEV; errors when the reconstruction has no frame,
 /// no plausible ground or an almost empty BEV.
-pub fn groundwork(rec: &Reconstruction, o: &LocalizeOptions) -> Result<Groundwork, String> {
+pub fn groundwork(rec: &Reconstruction, o: &LocalizeOptions) -> Result<Groundwork, LocalizeError> {
     let mut laps = crate::timings::Laps::after(Vec::new());
     let mut warnings = Vec::new();
     let reg = rec.registered();
@@ -211,10 +261,12 @@ pub fn groundwork(rec: &Reconstruction, o: &LocalizeOptions) -> Result<Groundwor
         .filter_map(|&f| rec.frames[f].camera_to_world.map(|p| p.t))
         .collect();
     if cams.is_empty() {
-        return Err("no frame was reconstructed".into());
+        return Err(LocalizeError::Ground("no frame was reconstructed".into()));
     }
     let pts: Vec<Vector3<f64>> = rec.points.iter().map(|p| p.xyz).collect();
-    let plane = ground::fit(&pts, &cams, o.seed)?.plane;
+    let plane = ground::fit(&pts, &cams, o.seed)
+        .map_err(LocalizeError::Ground)?
+        .plane;
     let mut heights: Vec<f64> = cams.iter().map(|c| plane.height(c)).collect();
     let height = median(&mut heights);
     // Far terrain is left out: an oblique view's ground resolution falls as 1 + (d / h)², so
@@ -222,12 +274,12 @@ pub fn groundwork(rec: &Reconstruction, o: &LocalizeOptions) -> Result<Groundwor
     // and past that the sparse far terrain (often beyond the mapped area) fills the BEV.
     let points = ground::near(&rec.points, &cams, &plane, o.near_heights * height);
     if points.len() < 100 {
-        return Err(format!(
+        return Err(LocalizeError::Ground(format!(
             "only {} of {} points lie within {} camera heights of the cameras' ground track: no BEV",
             points.len(),
             rec.points.len(),
             o.near_heights
-        ));
+        )));
     }
     let pts: Vec<Vector3<f64>> = points.iter().map(|p| p.xyz).collect();
     laps.lap("ground");
@@ -237,18 +289,19 @@ pub fn groundwork(rec: &Reconstruction, o: &LocalizeOptions) -> Result<Groundwor
         .map(|p| p.r.column(2).into_owned())
         .unwrap_or(Vector3::y());
     let centroid = pts.iter().sum::<Vector3<f64>>() / pts.len() as f64;
-    let probe = BevFrame::new(&plane, &centroid, &forward, 1.0, 1, 1)
-        .ok_or("the cameras look straight down the ground normal: no BEV axes")?;
+    let probe = BevFrame::new(&plane, &centroid, &forward, 1.0, 1, 1).ok_or(
+        LocalizeError::Degenerate("the cameras look straight down the ground normal: no BEV axes"),
+    )?;
     let (half, cell) = footprint(&probe, &pts, o.max_bev_px);
     let side = ((2.0 * half / cell).ceil() as u32).clamp(16, o.max_bev_px);
     let frame = BevFrame::new(&plane, &centroid, &forward, cell, side, side)
-        .ok_or("degenerate BEV frame")?;
+        .ok_or(LocalizeError::Degenerate("degenerate BEV frame"))?;
     let bev = rasterise(&points, &frame);
     if bev.valid_share() < 0.05 {
-        return Err(format!(
+        return Err(LocalizeError::Ground(format!(
             "the BEV is almost empty ({:.1} % of {side}×{side} cells seen)",
             100.0 * bev.valid_share()
-        ));
+        )));
     }
     if bev.valid_share() < 0.2 {
         warnings.push(format!(
@@ -283,13 +336,13 @@ pub fn localize(
     o: &LocalizeOptions,
     evidence: Option<&Evidence>,
     progress: &mut dyn FnMut(&str, f64) -> bool,
-) -> Result<Localization, String> {
+) -> Result<Localization, LocalizeError> {
     if tiles.is_empty() || descriptors.len() != tiles.len() {
-        return Err(format!(
+        return Err(LocalizeError::Gallery(format!(
             "gallery: {} tiles and {} descriptors",
             tiles.len(),
             descriptors.len()
-        ));
+        )));
     }
     cancel(progress("retrieval", 0.0))?;
     let mut warnings = std::mem::take(&mut gw.warnings);
@@ -318,7 +371,14 @@ pub fn localize(
         let earlier: &[(Candidate, BevFrame)] = previous.as_ref().map_or(&[], |p| &p.cands);
         let known = query.north_up.as_ref().map(|n| n.1);
         let earlier_tiles: Vec<usize> = earlier.iter().map(|c| c.0.tile).collect();
-        let jobs = jobs(known, &top, &earlier_tiles, &retrieved, evidence.is_some());
+        let jobs = jobs(
+            known,
+            &top,
+            &earlier_tiles,
+            &retrieved,
+            evidence.is_some(),
+            o,
+        );
         let towards = query
             .north_up
             .as_ref()
@@ -354,7 +414,15 @@ pub fn localize(
             &mut warnings,
         )?;
         if last {
-            let loc = place(rec, &gw, this, ranking, tiles, warnings, laps)?;
+            let loc = place(
+                rec,
+                &gw,
+                this,
+                ranking,
+                (tiles, o.warn_below),
+                warnings,
+                laps,
+            )?;
             cancel(progress("done", 1.0))?;
             return Ok(loc);
         }

@@ -21,7 +21,7 @@ pub(super) fn retrieve(
     descriptors: &[Vec<f32>],
     o: &LocalizeOptions,
     evidence: Option<&Evidence>,
-) -> Result<Retrieved, String> {
+) -> Result<Retrieved, LocalizeError> {
     let (first, h, cell) = (&gw.bev, gw.height, gw.cell);
     let side = first.frame.width;
     let raster = raster_of(first);
@@ -58,11 +58,11 @@ pub(super) fn retrieve(
         .collect();
     if let Some(ev) = evidence {
         if ev.retrieval.len() != tiles.len() {
-            return Err(format!(
+            return Err(LocalizeError::Gallery(format!(
                 "engine evidence: {} retrieval similarities for {} tiles",
                 ev.retrieval.len(),
                 tiles.len()
-            ));
+            )));
         }
         // The engine's similarity ranks; the BEV's retrieval still suggests the scale.
         for (b, &s) in best.iter_mut().zip(&ev.retrieval) {

@@ -5,6 +5,8 @@
 use super::*;
 use crate::timings::Laps;
 
+const UNALIGNED: LocalizeError = LocalizeError::Degenerate("unaligned candidate");
+
 /// What a round aligns from: each tile's retrieval similarity and the scale it implies and,
 /// after a refinement, the north-up BEV at the known scale (metres per local unit).
 pub(super) struct Query {
@@ -37,6 +39,7 @@ pub(super) fn jobs(
     earlier: &[usize],
     retrieved: &Retrieved,
     engine_ranks: bool,
+    o: &LocalizeOptions,
 ) -> Vec<Job> {
     if let Some(m) = known {
         let mut tiles = top.to_vec();
@@ -52,14 +55,15 @@ pub(super) fn jobs(
     let (ranked, each) = if engine_ranks {
         (top.len(), 0)
     } else {
-        (RANKED, PER_ALTITUDE)
+        (o.ranked, o.per_altitude)
     };
     let ranked: Vec<(usize, f64)> = top
         .iter()
         .take(ranked)
         .map(|&i| (i, retrieved.best[i].1))
         .collect();
-    first_round_jobs(&retrieved.per_altitude, &retrieved.scales, &ranked, each)
+    let counts = (o.altitudes_aligned, each);
+    first_round_jobs(&retrieved.per_altitude, &retrieved.scales, &ranked, counts)
 }
 
 /// One round's validated candidates and its confirmed answer.
@@ -232,7 +236,7 @@ pub(super) fn keep(
     previous: Option<Round>,
     (round, refine): (usize, usize),
     warnings: &mut Vec<String>,
-) -> Result<(Round, bool), String> {
+) -> Result<(Round, bool), LocalizeError> {
     match (confirmed, previous) {
         (Some(confirmed), _) => Ok((Round { cands, confirmed }, round >= refine)),
         (None, Some(p)) => {
@@ -242,7 +246,7 @@ pub(super) fn keep(
             ));
             Ok((p, true))
         }
-        (None, None) => Err("no candidate tile could be aligned with the BEV".into()),
+        (None, None) => Err(LocalizeError::NothingAligned),
     }
 }
 
@@ -255,9 +259,9 @@ pub(super) fn refined_query(
     tiles: &[GalleryTile],
     descriptors: &[Vec<f32>],
     o: &LocalizeOptions,
-) -> Result<Query, String> {
+) -> Result<Query, LocalizeError> {
     let (c, f) = &round.cands[round.confirmed.chosen];
-    let a = c.alignment.ok_or("unaligned candidate")?;
+    let a = c.alignment.ok_or(UNALIGNED)?;
     let g = &tiles[c.tile].geo;
     let m = c.meters_per_unit;
     let k = shrink(gw.cell * m, g.meters_per_pixel);
@@ -265,7 +269,7 @@ pub(super) fn refined_query(
     let side = (2 * g.width.max(g.height) / k).clamp(32, o.max_bev_px);
     let cell = f64::from(k) * g.meters_per_pixel / m;
     let frame = BevFrame::new(&gw.plane, &gw.centroid, &north, cell, side, side)
-        .ok_or("degenerate refined BEV")?;
+        .ok_or(LocalizeError::Degenerate("degenerate refined BEV"))?;
     let bev = rasterise(&gw.points, &frame);
     let centre = [f64::from(side) / 2.0; 2];
     let q = matcher::query_descriptors(&raster_of(&bev), centre, f64::from(g.width / k));
@@ -286,12 +290,12 @@ pub(super) fn place(
     gw: &Groundwork,
     round: Round,
     ranking: Vec<(usize, f32)>,
-    tiles: &[GalleryTile],
+    (tiles, warn_below): (&[GalleryTile], f64),
     mut warnings: Vec<String>,
     mut laps: Laps,
-) -> Result<Localization, String> {
+) -> Result<Localization, LocalizeError> {
     let Round { cands, confirmed } = round;
-    let warning = (confirmed.confidence < 0.3 && !confirmed.overruled)
+    let warning = (confirmed.confidence < warn_below && !confirmed.overruled)
         .then(|| low_confidence(&confirmed, &cands, tiles));
     let confirm::Confirmed {
         chosen: ci,
@@ -304,7 +308,7 @@ pub(super) fn place(
         mosaic_lead,
     } = confirmed;
     let (c, f) = &cands[ci];
-    let a = sim(&c.alignment.ok_or("unaligned candidate")?);
+    let a = sim(&c.alignment.ok_or(UNALIGNED)?);
     let g = tiles[c.tile].geo;
     let frames = rec
         .frames
@@ -380,9 +384,13 @@ mod tests {
         }
     }
 
+    fn o() -> LocalizeOptions {
+        LocalizeOptions::default()
+    }
+
     #[test]
     fn a_refinement_aligns_the_top_and_the_last_round_at_the_known_scale() {
-        let j = jobs(Some(2.5), &[4, 1], &[1, 7], &retrieved(), false);
+        let j = jobs(Some(2.5), &[4, 1], &[1, 7], &retrieved(), false, &o());
         let tiles: Vec<usize> = j.iter().map(|j| j.tile).collect();
         assert_eq!(tiles, [4, 1, 7]);
         assert!(j.iter().all(|j| j.meters_per_unit == 2.5));
@@ -392,9 +400,9 @@ mod tests {
     fn the_first_round_brings_each_hypothesis_own_tiles_unless_an_engine_ranks() {
         let r = retrieved();
         let top = [9, 8, 7];
-        let own = jobs(None, &top, &[], &r, false);
+        let own = jobs(None, &top, &[], &r, false, &o());
         // Hypothesis 1's best tiles (0, 1, 2) come at the scale it implies for them.
-        for i in 0..PER_ALTITUDE {
+        for i in 0..o().per_altitude {
             assert!(own.contains(&Job {
                 tile: i,
                 meters_per_unit: 4.0
@@ -404,7 +412,7 @@ mod tests {
         for &i in &top {
             assert_eq!(own.iter().filter(|j| j.tile == i).count(), 2);
         }
-        let engine = jobs(None, &top, &[], &r, true);
+        let engine = jobs(None, &top, &[], &r, true, &o());
         assert!(engine.iter().all(|j| top.contains(&j.tile)));
         assert_eq!(engine.len(), 2 * top.len());
     }

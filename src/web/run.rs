@@ -45,8 +45,8 @@ pub fn xyz_tiles(scene_json: &str) -> Result<JsValue, JsValue> {
 struct RunOptions {
     top_k: Option<usize>,
     refine: Option<usize>,
-    validation: Option<String>,
-    matcher: Option<String>,
+    validation: Option<Validation>,
+    matcher: Option<Matcher>,
 }
 
 impl RunOptions {
@@ -55,23 +55,14 @@ impl RunOptions {
     /// tensors synchronously, which WebGPU in a page cannot).
     fn localize(&self, xfeat: Option<Vec<u8>>) -> Result<LocalizeOptions, String> {
         let mut o = LocalizeOptions::default();
-        if let Some(m) = &self.matcher {
-            o.matcher = match m.as_str() {
-                "correlation" => Matcher::Correlation,
-                "learned" => Matcher::Learned,
-                "both" => Matcher::Both,
-                other => {
-                    return Err(format!(
-                        "options.matcher: {other:?} is not correlation|learned|both"
-                    ));
-                }
-            };
+        if let Some(m) = self.matcher {
+            o.matcher = m;
         }
         if o.matcher != Matcher::Correlation {
             let bytes = xfeat.ok_or_else(|| {
+                let name = format!("{:?}", o.matcher).to_lowercase();
                 format!(
-                    "options.matcher {:?}: options.xfeat (the bytes of xfeat.pt) is missing",
-                    self.matcher.as_deref().unwrap_or_default()
+                    "options.matcher {name:?}: options.xfeat (the bytes of xfeat.pt) is missing"
                 )
             })?;
             let (x, _) = crate::xfeat::XFeat::from_bytes(&bytes, "xfeat.pt", &crate::gpu::cpu())
@@ -84,18 +75,8 @@ impl RunOptions {
         if let Some(r) = self.refine {
             o.refine = r;
         }
-        if let Some(v) = &self.validation {
-            o.validation = match v.as_str() {
-                "none" => Validation::None,
-                "geometric" => Validation::Geometric,
-                "feature" => Validation::Feature,
-                "both" => Validation::Both,
-                other => {
-                    return Err(format!(
-                        "options.validation: {other:?} is not none|geometric|feature|both"
-                    ));
-                }
-            };
+        if let Some(v) = self.validation {
+            o.validation = v;
         }
         o.validate().map_err(|e| format!("options.{e}"))?;
         Ok(o)
@@ -215,7 +196,7 @@ struct Page<'a> {
     metrics: Option<serde_json::Value>,
     /// With ground truth: the MSR curve and the error per frame (`crate::plots::run_plots`).
     plots: Vec<Plot>,
-    error: Option<&'a str>,
+    error: Option<String>,
     warnings: &'a [String],
     confidence: Option<f64>,
     agreement: Option<f64>,
@@ -331,7 +312,7 @@ fn page(s: &LoadedScene, run: &SceneRun) -> Result<JsValue, JsValue> {
         csv: pipeline::csv(&run.result),
         metrics,
         plots,
-        error: run.localization.as_ref().err().map(String::as_str),
+        error: run.localization.as_ref().err().map(|e| e.to_string()),
         warnings: &run.warnings,
         confidence: loc.map(|l| l.confidence),
         agreement: loc.and_then(|l| l.agreement),
