@@ -230,7 +230,7 @@ pub async fn run(
     let evidence = match (engine, &gw) {
         (AnyEngine::Vggt(e), Ok(gw)) => {
             progress("VGGT retrieval and validation", 0.6);
-            crate::localize::vggt::evidence(e, clip, gw, &tiles, opts)
+            crate::localize::vggt_evidence::evidence(e, clip, gw, &tiles, opts)
                 .await
                 .map_err(|why| warnings.push(format!("VGGT evidence: {why}; the BEV's is used")))
                 .ok()

@@ -1,6 +1,6 @@
 //! Stage 3, retrieval: generalised-mean (GeM) pooling, the one pooling every global descriptor
 //! uses: the BEV's and the tiles' ([`crate::localize::matcher::descriptor`], on slices) and
-//! VGGT's DINOv2 tokens ([`crate::localize::vggt`], on tensors). The ranking of tiles by those
+//! VGGT's DINOv2 tokens ([`crate::localize::vggt_evidence`], on tensors). The ranking of tiles by those
 //! descriptors is [`crate::localize::evidence::rank`].
 
 use burn::tensor::Tensor;

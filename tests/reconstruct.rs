@@ -5,7 +5,7 @@
 use nalgebra::Vector3;
 use uavloc::camera::Camera;
 use uavloc::metrics::median;
-use uavloc::reconstruct::align::{PoseAccuracy, pose_accuracy};
+use uavloc::reconstruct::accuracy::{PoseAccuracy, pose_accuracy};
 use uavloc::reconstruct::{ClassicalEngine, Clip, Pose, ReconstructError, Reconstruction};
 use uavloc::synth::{self, SynthConfig, Synthesized, Trajectory, render};
 

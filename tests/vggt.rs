@@ -435,7 +435,7 @@ fn vggt_engine_runs_the_pipeline_end_to_end() {
 /// those terms; and the candidate cameras are the full satellite-wise path's.
 #[test]
 fn vggt_evidence_ranks_the_bev_crop_first_and_validates_with_satwise_terms() {
-    use uavloc::localize::{LocalizeOptions, validate, vggt};
+    use uavloc::localize::{LocalizeOptions, validate, vggt_evidence as vggt};
     use uavloc::reconstruct::VggtEngine;
     let engine = VggtEngine::new(model_from(&read("weights.safetensors")), device());
     let o = LocalizeOptions::default();

@@ -213,9 +213,10 @@ async fn vggt_evidence_runs_on_webgpu() {
     let o = LocalizeOptions::default();
     let case = vggt_fixture::evidence_case(&o);
     let t = web_time::Instant::now();
-    let ev = uavloc::localize::vggt::evidence(&engine, &case.clip, &case.gw, &case.tiles, &o)
-        .await
-        .expect("evidence");
+    let ev =
+        uavloc::localize::vggt_evidence::evidence(&engine, &case.clip, &case.gw, &case.tiles, &o)
+            .await
+            .expect("evidence");
     log(&format!(
         "VGGT evidence on WebGPU: {:.1} s, retrieval {:?}",
         t.elapsed().as_secs_f64(),

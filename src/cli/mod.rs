@@ -406,7 +406,7 @@ fn reconstruct(scene: &Path, out: &Path, no_fov: bool) -> Result<()> {
     }
     if let Some(truth) = synth_cameras(&s) {
         let est: Vec<_> = r.frames.iter().map(|f| f.camera_to_world).collect();
-        if let Some(a) = crate::reconstruct::align::pose_accuracy(&est, &truth) {
+        if let Some(a) = crate::reconstruct::accuracy::pose_accuracy(&est, &truth) {
             println!(
                 "against synth.json after Sim(3): {}/{} registered, rotation median {:.3}° (max {:.3}°), centre median {:.3} % (max {:.3} %) of the {:.0} m trajectory",
                 a.registered,

@@ -1,6 +1,6 @@
 //! What an engine may bring to the localizer beside the BEV: its own global-descriptor
 //! similarity of every tile, and for its top-K the validation terms (the VGGT engine's come from
-//! [`super::vggt`]).
+//! [`super::vggt_evidence`]).
 
 /// An engine's evidence for one clip against one gallery.
 #[derive(Debug, Clone, Default)]

@@ -17,7 +17,7 @@ pub mod overlay;
 mod retrieval;
 mod round;
 pub mod validate;
-pub mod vggt;
+pub mod vggt_evidence;
 
 use crate::metrics::median;
 use crate::reconstruct::{Point, Reconstruction};

@@ -6,7 +6,7 @@
 //! adjustment, then plane-sweep densification ([`dense`]). The [`vggt`] engine runs the
 //! user's VGGT weights.
 
-pub mod align;
+pub mod accuracy;
 pub mod bundle;
 pub mod classical;
 pub mod dense;

@@ -4,7 +4,7 @@
 pub mod area;
 pub mod map;
 pub mod run;
-mod vggt;
+mod vggt_engine;
 
 use crate::{gpu, metrics, result::LocResult, scene::Scene};
 use serde::Serialize;

@@ -1,8 +1,8 @@
 //! A whole run in the browser (the app's Web Worker calls it): the scene's files as handed over
-//! by the page, the classical or the VGGT engine ([`super::vggt`]), the localizer, and
+//! by the page, the classical or the VGGT engine ([`super::vggt_engine`]), the localizer, and
 //! everything the page shows.
 
-use super::vggt;
+use super::vggt_engine;
 use crate::geo::BBox;
 use crate::localize::matcher::learned::Learned;
 use crate::localize::{LocalizeOptions, Matcher, Validation, confirm, overlay};
@@ -118,7 +118,7 @@ pub async fn run_scene(
         None if xfeat.is_undefined() || xfeat.is_null() => None,
         None => return Err(js_err("options.xfeat: expected a Uint8Array (xfeat.pt)")),
     };
-    let (choice, options) = vggt::choose(&options).map_err(js_err)?;
+    let (choice, options) = vggt_engine::choose(&options).map_err(js_err)?;
     let opts: RunOptions = if options.is_undefined() || options.is_null() {
         RunOptions::default()
     } else {
@@ -146,10 +146,10 @@ pub async fn run_scene(
     // The engine first: bad weights fail before the gallery is described.
     let mut engine_warnings = Vec::new();
     let engine = match &choice {
-        vggt::Choice::Classical => AnyEngine::Classical(ClassicalEngine::default()),
-        vggt::Choice::Vggt { weights, config } => {
+        vggt_engine::Choice::Classical => AnyEngine::Classical(ClassicalEngine::default()),
+        vggt_engine::Choice::Vggt { weights, config } => {
             report("building VGGT", 0.0);
-            let e = vggt::engine(weights, config.as_deref(), &mut engine_warnings).await;
+            let e = vggt_engine::engine(weights, config.as_deref(), &mut engine_warnings).await;
             AnyEngine::Vggt(e.map_err(js_err)?)
         }
     };
@@ -174,8 +174,8 @@ pub async fn run_scene(
         warnings,
     };
     let run = pipeline::run(&s, &clip, &engine, gallery, &opts, &mut report).await;
-    if let (AnyEngine::Vggt(e), vggt::Choice::Vggt { weights, config }) = (engine, choice) {
-        vggt::keep(weights, config, e);
+    if let (AnyEngine::Vggt(e), vggt_engine::Choice::Vggt { weights, config }) = (engine, choice) {
+        vggt_engine::keep(weights, config, e);
     }
     let mut run = run.map_err(js_err)?;
     run.warnings.splice(0..0, engine_warnings);

@@ -219,7 +219,7 @@ pub fn evidence_case(o: &uavloc::localize::LocalizeOptions) -> EvidenceCase {
         .map(|k| GalleryTile {
             id: format!("t{k}"),
             image: if k == crop {
-                uavloc::localize::vggt::crop_centre(&gw.bev.rgb, f64::from(side))
+                uavloc::localize::vggt_evidence::crop_centre(&gw.bev.rgb, f64::from(side))
             } else {
                 noise(k)
             },
