@@ -24,7 +24,6 @@ pub mod plots;
 pub mod reconstruct;
 pub mod result;
 pub mod retrieve;
-pub mod robust;
 pub mod scene;
 #[cfg(not(target_arch = "wasm32"))]
 pub mod serve;

@@ -52,7 +52,32 @@ pub struct Observation {
     pub uv: Vector2<f64>,
 }
 
-pub use crate::robust::RobustLoss;
+/// Robust loss on the reprojection error norm `r` (pixels) with scale `c = loss_px`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RobustLoss {
+    /// Plain least squares, `ρ = r²`.
+    Squared,
+    /// `ρ = r²` for `r ≤ c`, `2cr − c²` beyond.
+    Huber,
+    /// `ρ = c² ln(1 + r²/c²)`.
+    Cauchy,
+}
+
+impl RobustLoss {
+    /// The loss `ρ(s)` and the IRLS weight `ρ'(s)` of a squared error `s` with scale `c`.
+    fn eval(self, s: f64, c: f64) -> (f64, f64) {
+        let c2 = c * c;
+        match self {
+            RobustLoss::Squared => (s, 1.0),
+            RobustLoss::Huber if s <= c2 => (s, 1.0),
+            RobustLoss::Huber => {
+                let r = s.sqrt();
+                (2.0 * c * r - c2, c / r)
+            }
+            RobustLoss::Cauchy => (c2 * (s / c2).ln_1p(), 1.0 / (1.0 + s / c2)),
+        }
+    }
+}
 
 /// Solver settings.
 #[derive(Debug, Clone, PartialEq)]
