@@ -102,9 +102,9 @@ pub(super) fn run(a: Args) -> Result<()> {
     let t = web_time::Instant::now();
     let s = synth::generate(&cfg, &out)?;
     let stages: Vec<String> = s
-        .timings
+        .timings_ms
         .iter()
-        .map(|(n, t)| format!("{n} {t:.2} s"))
+        .map(|(n, ms)| format!("{n} {:.2} s", ms / 1e3))
         .collect();
     println!(
         "{}: scene {:?}, {} frames, {} gallery tiles, true tile {} ({:.2} s: {})",

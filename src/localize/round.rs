@@ -67,7 +67,6 @@ pub(super) fn jobs(
 }
 
 /// One round's validated candidates and its confirmed answer.
-#[derive(Clone)]
 pub(super) struct Round {
     pub cands: Vec<(Candidate, BevFrame)>,
     pub confirmed: confirm::Confirmed,

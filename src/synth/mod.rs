@@ -181,8 +181,8 @@ pub struct Synthesized {
     pub cameras: Vec<Camera>,
     pub world: World,
     pub origin: LatLon,
-    /// Per-stage wall-clock seconds.
-    pub timings: Vec<(&'static str, f64)>,
+    /// Per-stage wall-clock milliseconds.
+    pub timings_ms: Vec<(&'static str, f64)>,
 }
 
 impl SynthConfig {
@@ -254,10 +254,6 @@ impl SynthConfig {
     }
 }
 
-fn now() -> web_time::Instant {
-    web_time::Instant::now()
-}
-
 /// A generated scene's files by their path relative to the scene folder.
 pub type Files = std::collections::BTreeMap<String, Vec<u8>>;
 
@@ -282,24 +278,19 @@ pub fn generate_files(cfg: &SynthConfig) -> Result<(Synthesized, Files), SynthEr
     cfg.check()?;
     let mut files = Files::new();
     let out = &mut files;
-    let mut timings = Vec::new();
-    let mut t = now();
-    let mut lap = |name, t: &mut web_time::Instant| {
-        timings.push((name, t.elapsed().as_secs_f64()));
-        *t = now();
-    };
+    let mut laps = crate::timings::Laps::after(Vec::new());
     let origin = LatLon::new(cfg.lat, cfg.lon);
     let world = World::generate_town(cfg.seed, cfg.size_m, cfg.cell_m, cfg.town);
-    lap("world", &mut t);
+    laps.lap("world");
     let (uav_deg, sat_deg) = look::sun_angles(cfg);
     let sat_sun = light::sun(sat_deg[0], sat_deg[1]);
     let ortho = satellite_look(&world, cfg, sat_sun);
-    lap("satellite look", &mut t);
+    laps.lap("satellite look");
     let tiles = gallery_tiles(&ortho, &world, cfg, (origin, sat_sun), out)?;
-    lap("gallery tiles", &mut t);
+    laps.lap("gallery tiles");
     let cameras = trajectory(&world, cfg);
     let (frames, truth, mut thumbs) = uav_frames(&world, &cameras, cfg, (origin, uav_deg), out)?;
-    lap("UAV frames", &mut t);
+    laps.lap("UAV frames");
 
     let look = look_centroid(&cameras);
     let own: Vec<(String, LatLon)> = tiles
@@ -346,7 +337,7 @@ pub fn generate_files(cfg: &SynthConfig) -> Result<(Synthesized, Files), SynthEr
         })?;
         let xyz_scene = variant("xyz", Gallery::Xyz(src), &cands);
         write(out, "scene-xyz.json", xyz_scene.to_json().into_bytes());
-        lap("XYZ pyramid", &mut t);
+        laps.lap("XYZ pyramid");
     }
     if cfg.geotiff {
         let (src, bytes) = write_geotiff(&ortho, &world, cfg, origin)?;
@@ -365,7 +356,7 @@ pub fn generate_files(cfg: &SynthConfig) -> Result<(Synthesized, Files), SynthEr
             "scene-geotiff.json",
             geotiff_scene.to_json().into_bytes(),
         );
-        lap("GeoTIFF orthophoto", &mut t);
+        laps.lap("GeoTIFF orthophoto");
     }
     let truth_file = serde_json::json!({
         "config": cfg,
@@ -390,7 +381,7 @@ pub fn generate_files(cfg: &SynthConfig) -> Result<(Synthesized, Files), SynthEr
         cameras,
         world,
         origin,
-        timings,
+        timings_ms: laps.timings,
     };
     Ok((s, files))
 }
