@@ -106,13 +106,25 @@ pub struct LocalizeOptions {
 /// hypotheses, masked NCC of gradients), the learned one ([`matcher::learned`]: XFeat matches
 /// and RANSAC, the placement then scored by the same NCC without search), or both (the learned
 /// placement where its matches agree, the correlation's otherwise).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "lowercase")]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[cfg_attr(not(target_arch = "wasm32"), derive(clap::ValueEnum))]
 pub enum Matcher {
     Correlation,
     Learned,
     Both,
+}
+
+/// The names the command line (clap) and the page use.
+impl std::str::FromStr for Matcher {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "correlation" => Ok(Matcher::Correlation),
+            "learned" => Ok(Matcher::Learned),
+            "both" => Ok(Matcher::Both),
+            other => Err(format!("{other:?} is not correlation|learned|both")),
+        }
+    }
 }
 
 impl Default for LocalizeOptions {

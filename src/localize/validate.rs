@@ -16,6 +16,20 @@ pub enum Validation {
     Both,
 }
 
+/// The names the command line (clap) and the page use.
+impl std::str::FromStr for Validation {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "none" => Ok(Validation::None),
+            "geometric" => Ok(Validation::Geometric),
+            "feature" => Ok(Validation::Feature),
+            "both" => Ok(Validation::Both),
+            other => Err(format!("{other:?} is not none|geometric|feature|both")),
+        }
+    }
+}
+
 /// Temperature of the feature softmax (correlations are in [−1, 1]).
 pub const FEATURE_TEMPERATURE: f64 = 0.05;
 
@@ -143,6 +157,38 @@ pub fn consensus(chosen: usize, p: &[Placement], tol_m: f64) -> Option<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_page_and_the_command_line_name_validations_and_matchers_alike() {
+        for (name, v) in [("none", Validation::None), ("both", Validation::Both)] {
+            assert_eq!(name.parse::<Validation>(), Ok(v));
+        }
+        let e = "every".parse::<Validation>().unwrap_err();
+        assert!(
+            e.contains("\"every\" is not none|geometric|feature|both"),
+            "{e}"
+        );
+        use crate::localize::Matcher;
+        assert_eq!("learned".parse::<Matcher>(), Ok(Matcher::Learned));
+        assert!(
+            "xfeat"
+                .parse::<Matcher>()
+                .unwrap_err()
+                .contains("correlation|learned|both")
+        );
+        #[cfg(not(target_arch = "wasm32"))]
+        {
+            use clap::ValueEnum;
+            for v in Validation::value_variants() {
+                let name = v.to_possible_value().expect("named").get_name().to_string();
+                assert_eq!(name.parse::<Validation>().as_ref(), Ok(v));
+            }
+            for m in Matcher::value_variants() {
+                let name = m.to_possible_value().expect("named").get_name().to_string();
+                assert_eq!(name.parse::<Matcher>().as_ref(), Ok(m));
+            }
+        }
+    }
 
     #[test]
     fn scores_follow_the_formulas() {

@@ -5,7 +5,7 @@
 use super::vggt_engine;
 use crate::geo::BBox;
 use crate::localize::matcher::learned::Learned;
-use crate::localize::{LocalizeOptions, Matcher, Validation, confirm, overlay};
+use crate::localize::{LocalizeOptions, Matcher, confirm, overlay};
 use crate::pipeline::{self, Gallery, SceneRun};
 use crate::reconstruct::{AnyEngine, ClassicalEngine};
 use crate::result::LocResult;
@@ -45,8 +45,8 @@ pub fn xyz_tiles(scene_json: &str) -> Result<JsValue, JsValue> {
 struct RunOptions {
     top_k: Option<usize>,
     refine: Option<usize>,
-    validation: Option<Validation>,
-    matcher: Option<Matcher>,
+    validation: Option<String>,
+    matcher: Option<String>,
 }
 
 impl RunOptions {
@@ -55,14 +55,14 @@ impl RunOptions {
     /// tensors synchronously, which WebGPU in a page cannot).
     fn localize(&self, xfeat: Option<Vec<u8>>) -> Result<LocalizeOptions, String> {
         let mut o = LocalizeOptions::default();
-        if let Some(m) = self.matcher {
-            o.matcher = m;
+        if let Some(m) = &self.matcher {
+            o.matcher = m.parse().map_err(|e| format!("options.matcher: {e}"))?;
         }
         if o.matcher != Matcher::Correlation {
             let bytes = xfeat.ok_or_else(|| {
-                let name = format!("{:?}", o.matcher).to_lowercase();
                 format!(
-                    "options.matcher {name:?}: options.xfeat (the bytes of xfeat.pt) is missing"
+                    "options.matcher {:?}: options.xfeat (the bytes of xfeat.pt) is missing",
+                    self.matcher.as_deref().unwrap_or_default()
                 )
             })?;
             let (x, _) = crate::xfeat::XFeat::from_bytes(&bytes, "xfeat.pt", &crate::gpu::cpu())
@@ -75,8 +75,8 @@ impl RunOptions {
         if let Some(r) = self.refine {
             o.refine = r;
         }
-        if let Some(v) = self.validation {
-            o.validation = v;
+        if let Some(v) = &self.validation {
+            o.validation = v.parse().map_err(|e| format!("options.validation: {e}"))?;
         }
         o.validate().map_err(|e| format!("options.{e}"))?;
         Ok(o)
