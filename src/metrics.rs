@@ -95,14 +95,65 @@ pub fn score(
     result: &LocResult,
     file: &str,
 ) -> Result<SceneScore, FormatErrors> {
-    let mut p = Problems::new(file);
     let Some(gt) = &scene.ground_truth else {
+        let mut p = Problems::new(file);
         p.add(
             "ground_truth",
             format!("scene {:?} has none: nothing to score against", scene.name),
         );
         return Err(p.finish().unwrap_err());
     };
+    let truth: Vec<Option<(LatLon, Option<f64>)>> = gt
+        .frames
+        .iter()
+        .map(|t| Some((t.position(), Some(t.heading_deg))))
+        .collect();
+    score_with(&gt.tile_id, "ground_truth.tile_id", &truth, footprints, result, file)
+}
+
+/// Scores a result against the drone's own GNSS (the scene's `gnss`): positions only (GNSS has
+/// no camera heading), frames without a fix left out, and retrieval against the candidate whose
+/// centre is nearest the fixes' mean (for a camera that looks ahead, the ground it sees lies
+/// beyond, so R@K here is approximate). `None` when the scene has no `gnss`.
+pub fn score_gnss(
+    scene: &Scene,
+    footprints: &[Footprint],
+    result: &LocResult,
+    file: &str,
+) -> Option<Result<SceneScore, FormatErrors>> {
+    let g = scene.gnss.as_ref()?;
+    let fixes: Vec<LatLon> = g.frames.iter().flatten().map(|f| LatLon::new(f.lat, f.lon)).collect();
+    let origin = *fixes.first()?;
+    let n = fixes.len() as f64;
+    let (e, nn) = fixes.iter().fold((0.0, 0.0), |(e, n), &f| {
+        let (de, dn) = geo::east_north(origin, f);
+        (e + de, n + dn)
+    });
+    let centre = [e / n, nn / n];
+    let dist = |f: &Footprint| {
+        let (de, dn) = geo::east_north(origin, f.center);
+        (de - centre[0]).hypot(dn - centre[1])
+    };
+    let tile = footprints.iter().min_by(|a, b| dist(a).total_cmp(&dist(b)))?;
+    let truth: Vec<Option<(LatLon, Option<f64>)>> = g
+        .frames
+        .iter()
+        .map(|f| f.as_ref().map(|f| (LatLon::new(f.lat, f.lon), None)))
+        .collect();
+    Some(score_with(&tile.id, "gnss", &truth, footprints, result, file))
+}
+
+/// Scores `result` against a true tile and, per frame, a true position and heading (`None`:
+/// the frame is left out; a `None` heading is not scored).
+fn score_with(
+    tile_id: &str,
+    tile_field: &str,
+    truth: &[Option<(LatLon, Option<f64>)>],
+    footprints: &[Footprint],
+    result: &LocResult,
+    file: &str,
+) -> Result<SceneScore, FormatErrors> {
+    let mut p = Problems::new(file);
     let find = |id: &str| footprints.iter().find(|f| f.id == id);
     let ranking: Vec<&str> = result
         .retrieval
@@ -119,31 +170,35 @@ pub fn score(
             ),
         }
     }
-    let truth = find(&gt.tile_id);
-    p.check(truth.is_some(), "ground_truth.tile_id", || {
-        format!("{:?} is not a gallery tile", gt.tile_id)
+    let true_tile = find(tile_id);
+    p.check(true_tile.is_some(), tile_field, || {
+        format!("{tile_id:?} is not a gallery tile")
     });
     let mut gpe = Vec::new();
     let mut he = Vec::new();
-    for (i, (f, t)) in result.frames.iter().zip(&gt.frames).enumerate() {
-        let e = f.position().map(|pos| gpe_m(pos, t.position()));
-        match e {
+    for (i, (f, t)) in result.frames.iter().zip(truth).enumerate() {
+        let Some((position, heading)) = t else {
+            continue;
+        };
+        match f.position().map(|pos| gpe_m(pos, *position)) {
             Some(Err(err)) => p.add(format!("frames[{i}].lat"), err.to_string()),
             Some(Ok(d)) => gpe.push(Some(d)),
             None => gpe.push(None),
         }
-        he.push(
-            f.position()
-                .and(f.heading_deg)
-                .map(|h| geo::heading_diff_deg(h, t.heading_deg)),
-        );
+        if let Some(h) = heading {
+            he.push(
+                f.position()
+                    .and(f.heading_deg)
+                    .map(|e| geo::heading_diff_deg(e, *h)),
+            );
+        }
     }
     p.finish()?;
-    let truth = truth.expect("checked above");
+    let truth = true_tile.expect("checked above");
     let riou = |k| TAUS.map(|tau| recall_iou_at(&ranked, truth, k, tau));
     Ok(SceneScore {
-        recall: [1, 5, 10].map(|k| recall_at(&ranking, &gt.tile_id, k)),
-        ap: average_precision(&ranking, &gt.tile_id),
+        recall: [1, 5, 10].map(|k| recall_at(&ranking, tile_id, k)),
+        ap: average_precision(&ranking, tile_id),
         recall_iou: [riou(1), riou(5)],
         gpe_m: gpe,
         he_deg: he,

@@ -115,3 +115,88 @@ fn help_explains_every_subcommand() {
         assert!(out.contains(sub), "{out}");
     }
 }
+
+/// The hand-made scene without its ground truth, in a copy (`dir`), with `gnss` made from a DJI
+/// flight log whose blocks hold the true positions, but no fix in the third.
+fn handmade_with_flight_log(dir: &Path) -> (std::path::PathBuf, String) {
+    for sub in ["frames", "gallery"] {
+        std::fs::create_dir(dir.join(sub)).unwrap();
+        for f in std::fs::read_dir(Path::new(SCENE).join(sub)).unwrap() {
+            let f = f.unwrap().path();
+            std::fs::copy(&f, dir.join(sub).join(f.file_name().unwrap())).unwrap();
+        }
+    }
+    let mut scene: Value =
+        serde_json::from_str(&std::fs::read_to_string(Path::new(SCENE).join("scene.json")).unwrap())
+            .unwrap();
+    let truth = scene["ground_truth"]["frames"].as_array().unwrap().clone();
+    scene.as_object_mut().unwrap().remove("ground_truth");
+    let mut srt = String::new();
+    for (k, t) in truth.iter().enumerate() {
+        let (lat, lon) = match k {
+            2 => (0.0, 0.0),
+            _ => (t["lat"].as_f64().unwrap(), t["lon"].as_f64().unwrap()),
+        };
+        let ms = |i: usize| format!("00:00:{:02},{:03}", i / 2, (i % 2) * 500);
+        srt += &format!(
+            "{}\n{} --> {}\n<font size=\"28\">FrameCnt: {k}\n[latitude: {lat:.9}] [longitude: {lon:.9}] [rel_alt: 120.0 abs_alt: 150.0] </font>\n\n",
+            k + 1,
+            ms(k),
+            ms(k + 1)
+        );
+    }
+    std::fs::write(dir.join("scene.json"), scene.to_string()).unwrap();
+    (dir.join("scene.json"), srt)
+}
+
+#[test]
+fn eval_scores_against_the_drones_gnss_when_there_is_no_ground_truth() {
+    let dir = tempfile::tempdir().unwrap();
+    let (scene_file, srt) = handmade_with_flight_log(dir.path());
+    let log = uavloc::scene::srt::FlightLog::parse(srt.as_bytes(), "DJI_0001.SRT").unwrap();
+    let mut scene: Value =
+        serde_json::from_str(&std::fs::read_to_string(&scene_file).unwrap()).unwrap();
+    let s = uavloc::scene::Scene::from_json(&scene.to_string(), "scene.json").unwrap();
+    scene["gnss"] = serde_json::to_value(log.gnss(&s.frames).unwrap()).unwrap();
+    std::fs::write(&scene_file, scene.to_string()).unwrap();
+    let result = format!("{SCENE}/result.json");
+    let (ok, out, err) = uavloc(&["eval", scene_file.to_str().unwrap(), &result, "--json"]);
+    assert!(ok, "{err}");
+    assert!(err.contains("scoring against the drone's GNSS"), "{err}");
+    let m: Value = serde_json::from_str(&out).unwrap();
+    // Frame 2 has no fix and is left out; frame 3 was not localized (a failure); GPE 0.5 and
+    // 4 m as against the truth; no heading to score; the tile nearest the fixes is A.
+    assert_eq!((m["frames"].clone(), m["frames_localized"].clone()), (3.into(), 2.into()));
+    close(&m["gpe_m"]["median"], 2.25);
+    close(&m["msr"]["1"], 1.0 / 3.0);
+    close(&m["msr"]["5"], 2.0 / 3.0);
+    assert!(m["he_deg"]["median"].is_null(), "{m}");
+    close(&m["r@1"], 0.0);
+    close(&m["ap"], 0.5);
+    let (ok, out, _) = uavloc(&["check", scene_file.to_str().unwrap()]);
+    assert!(ok && out.contains("drone's GNSS: 3 of 4 frames (DJI_0001.SRT)"), "{out}");
+}
+
+#[test]
+fn localize_names_a_flight_log_that_does_not_fit() {
+    let dir = tempfile::tempdir().unwrap();
+    let (scene_file, srt) = handmade_with_flight_log(dir.path());
+    let out = dir.path().join("out");
+    let run = |log: &str| {
+        let path = dir.path().join("DJI_0001.SRT");
+        std::fs::write(&path, log).unwrap();
+        let args = ["localize", scene_file.to_str().unwrap(), "--out", out.to_str().unwrap()];
+        uavloc(&[&args[..], &["--flight-log", path.to_str().unwrap()]].concat())
+    };
+    // Only the first two blocks: the log ends at 1.0 s, frame 3 is at 1.5 s.
+    let short: String = srt.split("\n\n").take(2).collect::<Vec<_>>().join("\n\n");
+    let (ok, _, err) = run(&short);
+    assert!(!ok);
+    assert!(
+        err.contains("DJI_0001.SRT: the log covers 0–1.0 s but frame 3 is at 1.5 s"),
+        "{err}"
+    );
+    let (ok, _, err) = run("not a log\n");
+    assert!(!ok && err.contains("DJI_0001.SRT: block 1 has no"), "{err}");
+    assert!(!out.join("result.json").exists(), "nothing written");
+}

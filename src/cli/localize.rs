@@ -29,6 +29,10 @@ pub(super) struct Args {
     /// Ignore the scene's field of view and estimate the focal length.
     #[arg(long)]
     no_fov: bool,
+    /// A DJI flight log (.SRT) of the video the frames were taken from: the drone's GNSS at
+    /// each frame's `t`, scored against beside the ground truth (not exact truth).
+    #[arg(long)]
+    flight_log: Option<PathBuf>,
     /// VGGT weights (model.safetensors or model.pt) for --engine vggt.
     #[arg(long)]
     weights: Option<PathBuf>,
@@ -48,6 +52,7 @@ pub(super) fn run(a: Args) -> Result<()> {
         matcher,
         no_mosaic,
         no_fov,
+        flight_log,
         weights,
         vggt_config,
     } = a;
@@ -72,10 +77,19 @@ pub(super) fn run(a: Args) -> Result<()> {
     opts.validate()
         .map_err(|e| anyhow::anyhow!("--{}", e.to_string().replacen('_', "-", 1)))?;
     check_out(&out)?;
-    let s = scene::load(&scene)?;
+    let mut s = scene::load(&scene)?;
+    if let Some(log) = &flight_log {
+        s.scene.gnss = Some(read_flight_log(log, &s.scene.frames)?);
+    }
     let mut clip = s.clip().map_err(anyhow::Error::msg)?;
     if no_fov {
         clip.hfov_deg = None;
+    }
+    for w in &s.metadata.warnings {
+        println!("warning: {w}");
+    }
+    if let Some((h, why)) = s.hfov().filter(|_| !no_fov) {
+        println!("field of view {h:.2}° ({why})");
     }
     let run = pipeline::run_scene(
         &s,
@@ -142,6 +156,9 @@ pub(super) fn run(a: Args) -> Result<()> {
         let m = metrics::aggregate(std::slice::from_ref(score));
         print!("{}", metrics::table(&m));
     }
+    if let Some(g) = metrics::score_gnss(&s.scene, &s.footprints, &run.result, "result.json") {
+        print_gnss_score(&s.scene, &g?);
+    }
     if run.localization.is_err() {
         bail!(
             "no frame localized: nothing written, {} is left as it was",
@@ -150,6 +167,23 @@ pub(super) fn run(a: Args) -> Result<()> {
     }
     println!("wrote {}", out.display());
     Ok(())
+}
+
+/// The drone's GNSS at each frame's time, from a DJI `.SRT`.
+fn read_flight_log(path: &std::path::Path, frames: &[scene::Frame]) -> Result<scene::Gnss> {
+    let name = path.display().to_string();
+    let bytes = scene::read_regular(path, scene::srt::MAX_LOG_BYTES as u64)
+        .map_err(anyhow::Error::msg)?;
+    let log = scene::srt::FlightLog::parse(&bytes, &name).map_err(anyhow::Error::msg)?;
+    log.gnss(frames).map_err(anyhow::Error::msg)
+}
+
+/// The metrics against the drone's GNSS, under a heading that says what they are.
+pub(super) fn print_gnss_score(s: &scene::Scene, score: &metrics::SceneScore) {
+    let source = s.gnss.as_ref().map_or("", |g| g.source.as_str());
+    println!("against the drone's GNSS ({source}; not exact truth: consumer GNSS is off by metres):");
+    let m = metrics::aggregate(std::slice::from_ref(score));
+    print!("{}", metrics::table(&m));
 }
 
 /// Writes a localized run's files: all into a temporary folder inside `out` first, then each

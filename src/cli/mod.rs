@@ -39,7 +39,8 @@ enum Command {
     /// Score a result.json against a scene's ground truth (R@K, AP, R_IoU@K, position and heading
     /// error, MSR@X) and print a table, or the uavloc-metrics/1 JSON with --json.
     Eval {
-        /// Scene folder or scene.json (must have ground_truth).
+        /// Scene folder or scene.json (with ground_truth, or the drone's GNSS: its `gnss`, or
+        /// its photos' EXIF GPS).
         scene: PathBuf,
         /// The uavloc-result/1 file to score.
         result: PathBuf,
@@ -348,20 +349,46 @@ fn check(scene: &Path) -> Result<()> {
             .as_ref()
             .map_or("none".into(), |g| format!("tile {}", g.tile_id)),
     );
+    if let Some((h, why)) = s.hfov() {
+        println!("  field of view {h:.2}° ({why})");
+    }
+    if let Some(g) = &s.scene.gnss {
+        let n = g.frames.iter().flatten().count();
+        println!("  drone's GNSS: {n} of {} frames ({})", g.frames.len(), g.source);
+    }
+    for w in &s.metadata.warnings {
+        println!("warning: {w}");
+    }
     Ok(())
 }
 
-/// `uavloc eval`: a result's metrics against the scene's ground truth.
+/// `uavloc eval`: a result's metrics against the scene's ground truth, and its drone's GNSS.
 fn eval(scene: &Path, result: &Path, json: bool) -> Result<()> {
     let s = scene::load(scene)?;
     let label = result.display().to_string();
     let text = std::fs::read_to_string(result).with_context(|| label.clone())?;
     let r = LocResult::from_json(&text, &label, &s.scene)?;
+    let gnss = metrics::score_gnss(&s.scene, &s.footprints, &r, &label).transpose()?;
+    if s.scene.ground_truth.is_none()
+        && let Some(g) = &gnss
+    {
+        // Only the drone's GNSS to score against: say so, and print it as the metrics.
+        eprintln!("no ground_truth: scoring against the drone's GNSS (not exact truth)");
+        let m = metrics::aggregate(std::slice::from_ref(g));
+        match json {
+            true => println!("{}", serde_json::to_string_pretty(&m)?),
+            false => localize::print_gnss_score(&s.scene, g),
+        }
+        return Ok(());
+    }
     let m = metrics::aggregate(&[metrics::score(&s.scene, &s.footprints, &r, &label)?]);
     if json {
         println!("{}", serde_json::to_string_pretty(&m)?);
     } else {
         print!("{}", metrics::table(&m));
+        if let Some(g) = &gnss {
+            localize::print_gnss_score(&s.scene, g);
+        }
     }
     Ok(())
 }

@@ -121,7 +121,28 @@ pub(super) fn structure(s: &Scene, file: &str) -> Result<(), FormatErrors> {
             p.number(f.roll_deg, -180.0..=180.0, k("roll_deg"));
         }
     }
+    if let Some(g) = &s.gnss {
+        gnss(&mut p, g, s.frames.len());
+    }
     p.finish()
+}
+
+fn gnss(p: &mut Problems, g: &super::Gnss, frames: usize) {
+    p.check(!g.source.trim().is_empty(), "gnss.source", || "is empty".into());
+    if frames > 0 {
+        p.check(g.frames.len() == frames, "gnss.frames", || {
+            format!("has {} entries for {frames} frames", g.frames.len())
+        });
+    }
+    for (i, f) in g.frames.iter().enumerate() {
+        let Some(f) = f else { continue };
+        let k = |n: &str| format!("gnss.frames[{i}].{n}");
+        p.number(f.lat, -90.0..=90.0, k("lat"));
+        p.number(f.lon, -180.0..=180.0, k("lon"));
+        if let Some(a) = f.alt_m {
+            p.number(a, -1e4..=1e5, k("alt_m"));
+        }
+    }
 }
 
 /// Scene paths are relative, inside the scene folder.

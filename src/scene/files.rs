@@ -116,6 +116,9 @@ pub struct LoadedScene {
     pub footprints: Vec<Footprint>,
     /// A `geotiff` gallery's orthophoto, decoded once.
     pub ortho: Option<std::sync::Arc<super::geotiff::Ortho>>,
+    /// What the frames' EXIF says (the field of view when the scene gives none, the drone's
+    /// GNSS, which the scene's `gnss` takes when it has none).
+    pub metadata: super::exif::ClipMetadata,
     /// Names the scene in messages (its scene.json path).
     pub label: String,
 }
@@ -136,6 +139,15 @@ impl LoadedScene {
         decode(&self.files.read(rel)?, rel).map(|i| i.to_rgb8())
     }
 
+    /// The field of view and where it came from: the scene's `camera.hfov_deg`, else the
+    /// frames' EXIF.
+    pub fn hfov(&self) -> Option<(f64, String)> {
+        match self.scene.camera.as_ref().and_then(|c| c.hfov_deg) {
+            Some(h) => Some((h, "the scene's camera.hfov_deg".into())),
+            None => (self.metadata.hfov.clone()).map(|(h, why)| (h, format!("EXIF: {why}"))),
+        }
+    }
+
     /// The clip: every frame decoded, named by its path, with the scene's FOV prior.
     pub fn clip(&self) -> Result<Clip, String> {
         let frames = self
@@ -147,7 +159,7 @@ impl LoadedScene {
         Ok(Clip {
             frames,
             names: self.scene.frames.iter().map(|f| f.image.clone()).collect(),
-            hfov_deg: self.scene.camera.as_ref().and_then(|c| c.hfov_deg),
+            hfov_deg: self.hfov().map(|(h, _)| h),
         })
     }
 }
@@ -239,19 +251,25 @@ pub fn load_from(
         let img = decode(&files.read(rel)?, rel)?;
         Ok((img.width(), img.height()))
     };
+    let mut photos = Vec::new();
     for (i, f) in scene.frames.iter().enumerate() {
-        match size(&f.image) {
+        let read = files.read(&f.image);
+        match read.and_then(|b| {
+            let img = decode(&b, &f.image)?;
+            Ok((img.width(), img.height(), b))
+        }) {
             Err(e) => p.add(format!("frames[{i}].image"), e),
-            Ok((w, h)) if w.min(h) < MIN_FRAME_SIDE => p.add(
+            Ok((w, h, _)) if w.min(h) < MIN_FRAME_SIDE => p.add(
                 format!("frames[{i}].image"),
                 format!(
                     "{:?} is {w}×{h} pixels; a frame needs at least {MIN_FRAME_SIDE} on each side",
                     f.image
                 ),
             ),
-            Ok(_) => {}
+            Ok((w, h, b)) => photos.push((f.image.clone(), super::exif::read(&b, w, h))),
         }
     }
+    let metadata = super::exif::clip_metadata(&photos);
     if let Some(v) = &scene.video {
         p.check(files.read(v).is_ok(), "video", || {
             format!("{v:?} does not exist")
@@ -280,11 +298,16 @@ pub fn load_from(
         }
     };
     p.finish()?;
+    let mut scene = scene;
+    if scene.gnss.is_none() {
+        scene.gnss = metadata.gnss.clone();
+    }
     Ok(LoadedScene {
         scene,
         files,
         footprints,
         ortho,
+        metadata,
         label: label.into(),
     })
 }

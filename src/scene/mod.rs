@@ -6,8 +6,10 @@
 
 pub mod archive;
 mod check;
+pub mod exif;
 mod files;
 pub mod geotiff;
+pub mod srt;
 pub mod xyz;
 
 use crate::format::{FormatErrors, parse_json};
@@ -38,6 +40,9 @@ pub struct Scene {
     pub gallery: Gallery,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub ground_truth: Option<GroundTruth>,
+    /// The drone's own positions of the frames (docs/FORMAT_EXTENSIONS.md).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gnss: Option<Gnss>,
 }
 
 /// One UAV image, in flight order.
@@ -160,6 +165,28 @@ pub struct TruePose {
     pub heading_deg: f64,
     pub pitch_deg: f64,
     pub roll_deg: f64,
+}
+
+/// The drone's GNSS positions of the frames (its photos' EXIF, its flight log): a reference to
+/// score against and to draw, not exact truth (consumer GNSS is off by metres).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Gnss {
+    /// Where the positions came from, in words (`DJI_0001.SRT`, "the photos' EXIF GPS").
+    pub source: String,
+    /// One per scene frame; `null` where the source has no position.
+    pub frames: Vec<Option<GnssFix>>,
+}
+
+/// One GNSS position. `alt_m` as the source gives it: above sea level from EXIF, above the
+/// take-off point from a DJI log.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GnssFix {
+    pub lat: f64,
+    pub lon: f64,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub alt_m: Option<f64>,
 }
 
 impl TruePose {

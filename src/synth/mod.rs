@@ -311,6 +311,7 @@ pub fn generate_files(cfg: &SynthConfig) -> Result<(Synthesized, Files), SynthEr
             tile_id: nearest(&own, origin, look),
             frames: truth,
         }),
+        gnss: None,
     };
     write(out, "scene.json", scene.to_json().into_bytes());
     contact_sheet(&scene, &mut thumbs, out)?;
