@@ -108,7 +108,14 @@ pub fn score(
         .iter()
         .map(|t| Some((t.position(), Some(t.heading_deg))))
         .collect();
-    score_with(&gt.tile_id, "ground_truth.tile_id", &truth, footprints, result, file)
+    score_with(
+        &gt.tile_id,
+        "ground_truth.tile_id",
+        &truth,
+        footprints,
+        result,
+        file,
+    )
 }
 
 /// Scores a result against the drone's own GNSS (the scene's `gnss`): positions only (GNSS has
@@ -122,7 +129,12 @@ pub fn score_gnss(
     file: &str,
 ) -> Option<Result<SceneScore, FormatErrors>> {
     let g = scene.gnss.as_ref()?;
-    let fixes: Vec<LatLon> = g.frames.iter().flatten().map(|f| LatLon::new(f.lat, f.lon)).collect();
+    let fixes: Vec<LatLon> = g
+        .frames
+        .iter()
+        .flatten()
+        .map(|f| LatLon::new(f.lat, f.lon))
+        .collect();
     let origin = *fixes.first()?;
     let n = fixes.len() as f64;
     let (e, nn) = fixes.iter().fold((0.0, 0.0), |(e, n), &f| {
@@ -134,13 +146,17 @@ pub fn score_gnss(
         let (de, dn) = geo::east_north(origin, f.center);
         (de - centre[0]).hypot(dn - centre[1])
     };
-    let tile = footprints.iter().min_by(|a, b| dist(a).total_cmp(&dist(b)))?;
+    let tile = footprints
+        .iter()
+        .min_by(|a, b| dist(a).total_cmp(&dist(b)))?;
     let truth: Vec<Option<(LatLon, Option<f64>)>> = g
         .frames
         .iter()
         .map(|f| f.as_ref().map(|f| (LatLon::new(f.lat, f.lon), None)))
         .collect();
-    Some(score_with(&tile.id, "gnss", &truth, footprints, result, file))
+    Some(score_with(
+        &tile.id, "gnss", &truth, footprints, result, file,
+    ))
 }
 
 /// Scores `result` against a true tile and, per frame, a true position and heading (`None`:

@@ -217,6 +217,7 @@ pub async fn run(
         stage,
         mut warnings,
     } = gallery;
+    warnings.splice(0..0, s.metadata.warnings.iter().cloned());
     let t = web_time::Instant::now();
     let rec = engine
         .reconstruct(clip, &mut |stage, share| progress(stage, 0.6 * share))

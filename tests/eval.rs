@@ -126,9 +126,10 @@ fn handmade_with_flight_log(dir: &Path) -> (std::path::PathBuf, String) {
             std::fs::copy(&f, dir.join(sub).join(f.file_name().unwrap())).unwrap();
         }
     }
-    let mut scene: Value =
-        serde_json::from_str(&std::fs::read_to_string(Path::new(SCENE).join("scene.json")).unwrap())
-            .unwrap();
+    let mut scene: Value = serde_json::from_str(
+        &std::fs::read_to_string(Path::new(SCENE).join("scene.json")).unwrap(),
+    )
+    .unwrap();
     let truth = scene["ground_truth"]["frames"].as_array().unwrap().clone();
     scene.as_object_mut().unwrap().remove("ground_truth");
     let mut srt = String::new();
@@ -166,7 +167,10 @@ fn eval_scores_against_the_drones_gnss_when_there_is_no_ground_truth() {
     let m: Value = serde_json::from_str(&out).unwrap();
     // Frame 2 has no fix and is left out; frame 3 was not localized (a failure); GPE 0.5 and
     // 4 m as against the truth; no heading to score; the tile nearest the fixes is A.
-    assert_eq!((m["frames"].clone(), m["frames_localized"].clone()), (3.into(), 2.into()));
+    assert_eq!(
+        (m["frames"].clone(), m["frames_localized"].clone()),
+        (3.into(), 2.into())
+    );
     close(&m["gpe_m"]["median"], 2.25);
     close(&m["msr"]["1"], 1.0 / 3.0);
     close(&m["msr"]["5"], 2.0 / 3.0);
@@ -174,7 +178,10 @@ fn eval_scores_against_the_drones_gnss_when_there_is_no_ground_truth() {
     close(&m["r@1"], 0.0);
     close(&m["ap"], 0.5);
     let (ok, out, _) = uavloc(&["check", scene_file.to_str().unwrap()]);
-    assert!(ok && out.contains("drone's GNSS: 3 of 4 frames (DJI_0001.SRT)"), "{out}");
+    assert!(
+        ok && out.contains("drone's GNSS: 3 of 4 frames (DJI_0001.SRT)"),
+        "{out}"
+    );
 }
 
 #[test]
@@ -185,7 +192,12 @@ fn localize_names_a_flight_log_that_does_not_fit() {
     let run = |log: &str| {
         let path = dir.path().join("DJI_0001.SRT");
         std::fs::write(&path, log).unwrap();
-        let args = ["localize", scene_file.to_str().unwrap(), "--out", out.to_str().unwrap()];
+        let args = [
+            "localize",
+            scene_file.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ];
         uavloc(&[&args[..], &["--flight-log", path.to_str().unwrap()]].concat())
     };
     // Only the first two blocks: the log ends at 1.0 s, frame 3 is at 1.5 s.

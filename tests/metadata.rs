@@ -7,7 +7,9 @@ use uavloc::scene::exif::{EXIF_SOURCE, read};
 
 /// A 64×48 JPEG carrying `fields` as its EXIF (an APP1 segment after SOI).
 fn jpeg_with(fields: &[Field]) -> Vec<u8> {
-    let img = image::RgbImage::from_fn(64, 48, |x, y| image::Rgb([(x * 4) as u8, (y * 5) as u8, 90]));
+    let img = image::RgbImage::from_fn(64, 48, |x, y| {
+        image::Rgb([(x * 4) as u8, (y * 5) as u8, 90])
+    });
     let mut jpeg = std::io::Cursor::new(Vec::new());
     img.write_to(&mut jpeg, image::ImageFormat::Jpeg).unwrap();
     let jpeg = jpeg.into_inner();
@@ -22,7 +24,14 @@ fn jpeg_with(fields: &[Field]) -> Vec<u8> {
     w.write(&mut tiff, false).unwrap();
     let payload = [b"Exif\0\0".as_slice(), &tiff.into_inner()].concat();
     let len = (payload.len() + 2) as u16;
-    [&jpeg[..2], &[0xFF, 0xE1], &len.to_be_bytes(), &payload, &jpeg[2..]].concat()
+    [
+        &jpeg[..2],
+        &[0xFF, 0xE1],
+        &len.to_be_bytes(),
+        &payload,
+        &jpeg[2..],
+    ]
+    .concat()
 }
 
 fn field(tag: Tag, value: Value) -> Field {
@@ -41,30 +50,17 @@ fn ascii(s: &str) -> Value {
     Value::Ascii(vec![s.as_bytes().to_vec()])
 }
 
-/// The shared folder's caliterra photos, when this machine has them.
-fn caliterra() -> Option<std::path::PathBuf> {
-    let candidates = [
-        std::env::var_os("UAVLOC_SHARED").map(std::path::PathBuf::from),
-        Some(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared")),
-        Some("/work/shared".into()),
-    ];
-    candidates
-        .into_iter()
-        .flatten()
-        .map(|d| d.join("data/caliterra"))
-        .find(|d| d.join("meta.json").is_file())
-}
+/// Real photos with their EXIF (tests/data/exif: two caliterra photos, CC0 1.0).
+const PHOTOS: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/exif");
 
 #[test]
 fn a_real_photos_exif_gives_its_field_of_view_and_gps() {
-    let Some(dir) = caliterra() else {
-        println!("SKIPPED: ../shared/data/caliterra not found (set UAVLOC_SHARED)");
-        return;
-    };
+    let dir = std::path::Path::new(PHOTOS);
     let meta: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("meta.json")).unwrap()).unwrap();
     let frames = meta["frames"].as_array().unwrap();
-    for f in frames.iter().step_by(10) {
+    assert_eq!(frames.len(), 2);
+    for f in frames {
         let bytes = std::fs::read(dir.join(f["image"].as_str().unwrap())).unwrap();
         let m = read(&bytes, 1000, 750);
         let (hfov, why) = m.hfov.clone().expect("a field of view");
@@ -95,7 +91,10 @@ fn focal_length_35mm_equivalent_and_southern_western_gps() {
     // A 4:3 image's width is 4/5 of the 35 mm diagonal (43.27 mm): 34.6 mm, not 36.
     let expect = 2.0 * (43.266_615_f64 * 0.8 / 2.0 / 24.0).atan().to_degrees();
     let (h, why) = m.hfov.unwrap();
-    assert!((h - expect).abs() < 1e-9 && why.contains("35 mm"), "{h} {why}");
+    assert!(
+        (h - expect).abs() < 1e-9 && why.contains("35 mm"),
+        "{h} {why}"
+    );
     let fix = m.fix.unwrap();
     assert!((fix.lat + (33.0 + 51.0 / 60.0 + 36.0 / 3600.0)).abs() < 1e-12);
     assert!((fix.lon + 70.5).abs() < 1e-12);
@@ -155,7 +154,10 @@ fn a_scene_of_photos_takes_their_field_of_view_and_gnss() {
             field(Tag::FocalPlaneResolutionUnit, Value::Short(vec![2])),
             field(Tag::PixelXDimension, Value::Long(vec![4000])),
             field(Tag::GPSLatitudeRef, ascii("N")),
-            field(Tag::GPSLatitude, rational(&[(30, 1), (10, 1), (k * 100, 100)])),
+            field(
+                Tag::GPSLatitude,
+                rational(&[(30, 1), (10, 1), (k * 100, 100)]),
+            ),
             field(Tag::GPSLongitudeRef, ascii("W")),
             field(Tag::GPSLongitude, rational(&[(98, 1), (5, 1), (0, 1)])),
         ]);
@@ -176,9 +178,14 @@ fn a_scene_of_photos_takes_their_field_of_view_and_gnss() {
     let g = s.scene.gnss.as_ref().unwrap();
     assert_eq!(g.source, EXIF_SOURCE);
     assert_eq!(g.frames.len(), 3);
-    assert!((g.frames[2].as_ref().unwrap().lat - (30.0 + 10.0 / 60.0 + 2.0 / 3600.0)).abs() < 1e-12);
+    assert!(
+        (g.frames[2].as_ref().unwrap().lat - (30.0 + 10.0 / 60.0 + 2.0 / 3600.0)).abs() < 1e-12
+    );
     // The scene's own prior wins over the EXIF's.
-    let own = scene.replace("\"gallery\"", "\"camera\": {\"hfov_deg\": 50.0}, \"gallery\"");
+    let own = scene.replace(
+        "\"gallery\"",
+        "\"camera\": {\"hfov_deg\": 50.0}, \"gallery\"",
+    );
     std::fs::write(dir.path().join("scene.json"), own).unwrap();
     let s = uavloc::scene::load(dir.path()).unwrap();
     assert_eq!(s.clip().unwrap().hfov_deg, Some(50.0));

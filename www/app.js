@@ -16,6 +16,8 @@ let worker = null;
 let lastPage = null;
 let thumbs = [];
 let videoFile = null;
+// The video's DJI flight log, dropped with it: {name, bytes} or null.
+let flightLogFile = null;
 // The GeoTIFF orthophoto chosen in the satellite form: {name, bytes}; null: the XYZ source.
 let ortho = null;
 
@@ -73,7 +75,7 @@ function setClip(sceneJson, files, base, label) {
   const g = scene.gallery;
   const gallery = g.kind === "tiles" ? `${g.tiles.length} tiles` : g.kind === "geotiff" ? `GeoTIFF ${g.url}` : `XYZ z${g.zoom} ${g.url}`;
   $("clip-info").textContent = `${label}: ${scene.frames.length} frames, gallery ${gallery}` +
-    (scene.ground_truth ? ", with ground truth" : "");
+    (scene.ground_truth ? ", with ground truth" : "") + (scene.gnss ? `, with the drone's GNSS (${scene.gnss.source})` : "");
   if (g.kind === "xyz") {
     // Concatenated, not new URL(): that would percent-encode the template's braces.
     const url = g.url.includes("://") || base === null ? g.url : base + g.url;
@@ -185,15 +187,20 @@ async function loadDropped(list) {
     const { sceneJson, files } = await sceneFromFiles(list);
     return setClip(sceneJson, files, null, "scene folder");
   }
+  const srt = list.find((f) => /\.srt$/i.test(f.name));
+  if (srt && !video) message(`${srt.name}: a DJI flight log goes with its video: drop both together`, "warning");
   if (video) {
     if (video.size > LIMITS.videoBytes) throw new Error(`${video.name} is over ${LIMITS.videoBytes >> 20} MB`);
+    if (srt && srt.size > LIMITS.logBytes) throw new Error(`${srt.name} is over ${LIMITS.logBytes >> 20} MB`);
+    flightLogFile = srt ? { name: srt.name, bytes: new Uint8Array(await srt.arrayBuffer()) } : null;
     videoFile = video;
     $("video-opts").hidden = false;
     return sampleCurrentVideo();
   }
   const images = list.filter((f) => f.type.startsWith("image/"));
   if (images.length === 0) throw new Error("no video, image, scene.json or .zip among the dropped files");
-  const { sceneJson, files } = withOrtho(await imageScene(images, satelliteForm(), hfov()));
+  const { sceneJson, files, notes } = withOrtho(await imageScene(images, satelliteForm(), hfov()));
+  notes.forEach((n) => message(n, "info"));
   return setClip(sceneJson, files, location.href, `${images.length} images`);
 }
 
@@ -207,9 +214,10 @@ async function sampleCurrentVideo() {
   const count = Number($("video-count").value);
   const every = Number($("video-every").value);
   setStage(`sampling ${videoFile.name}…`, 0);
-  const { sceneJson, files } = withOrtho(await sampleVideo(videoFile, { count, every }, satelliteForm(), hfov(),
-    (share) => setStage(`sampling ${videoFile.name}…`, share)));
+  const { sceneJson, files, notes } = withOrtho(await sampleVideo(videoFile, { count, every }, satelliteForm(), hfov(),
+    (share) => setStage(`sampling ${videoFile.name}…`, share), flightLogFile));
   setStage("", 0);
+  notes.forEach((n) => message(n, "info"));
   return setClip(sceneJson, files, location.href, videoFile.name);
 }
 
@@ -341,7 +349,12 @@ function showPage(p) {
   const conf = p.confidence !== null ? p.confidence.toFixed(2) + (p.agreement !== null ? ` (agreement ${p.agreement.toFixed(2)})` : "") : "—";
   // Figures are null where nothing was localized.
   const fixed = (v, digits, unit = "") => (typeof v === "number" ? `${v.toFixed(digits)}${unit}` : "—");
-  table($("metrics"), m ? [
+  const g = p.gnss_metrics;
+  const gnssRows = g ? [
+    [`against the drone's GNSS (${p.gnss_source}; not exact truth): position error median`, fixed(g.gpe_m?.median, 2, " m")],
+    ["against the drone's GNSS: MSR@10 m / @25 m", `${fixed(g.msr?.["10"], 2)} / ${fixed(g.msr?.["25"], 2)}`],
+  ] : [];
+  table($("metrics"), (m ? [
     ["frames localized", `${m.frames_localized} / ${m.frames}`],
     ["R@1 / R@5 / R@10", `${m["r@1"]} / ${m["r@5"]} / ${m["r@10"]}`],
     ["AP", fixed(m.ap, 3)],
@@ -349,7 +362,7 @@ function showPage(p) {
     ["heading error median", fixed(m.he_deg?.median, 2, "°")],
     ["MSR@10 m", fixed(m.msr?.["10"], 2)],
     ["confidence", conf],
-  ] : [["ground truth", "none in this scene"], ["confidence", conf]]);
+  ] : [["ground truth", "none in this scene"], ["confidence", conf]]).concat(gnssRows));
   const c = p.confidence_parts;
   table($("confidence"), c ? [
     ["agreement (the clip's halves, covering tiles)", fixed(c.agreement, 2)],
@@ -366,7 +379,7 @@ function showPage(p) {
   }));
   const overlay = p.overlay_png && p.bev.overlay_bounds ? { url: blobUrl(p.overlay_png, "image/png"), bounds: p.bev.overlay_bounds } : null;
   showResults({
-    frames, truth: p.truth, overlay,
+    frames, truth: p.truth, overlay, gnss: p.gnss.map((f) => ({ lat: f.lat, lon: f.lon })),
     candidates: p.candidates.map((c) => ({ id: c.id, rank: c.rank, score: c.score, chosen: c.chosen, bounds: c.bounds })),
   });
   for (const id of ["export-json", "export-geojson", "export-csv"]) $(id).disabled = false;

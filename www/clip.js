@@ -1,5 +1,8 @@
 // Clips the user brings: a video sampled into frames (HTMLVideoElement seek + canvas), or a set
-// of images; either becomes a uavloc-scene/1 with the satellite form's XYZ gallery.
+// of images; either becomes a uavloc-scene/1 with the satellite form's XYZ gallery. The photos'
+// EXIF (field of view, GPS) and a video's DJI flight log (.SRT) are read by the wasm module:
+// re-encoding the frames drops the EXIF, so it is read from the original files.
+import { clipMetadata, flightLog } from "../pkg/uavloc.js";
 
 export const LIMITS = {
   videoBytes: 1024 << 20,
@@ -7,11 +10,15 @@ export const LIMITS = {
   sceneBytes: 1024 << 20,
   maxFrames: 64,
   maxSide: 1280,
+  logBytes: 128 << 20,
+  // The EXIF of a JPEG is in its first 64 KiB (an APP1 segment).
+  exifHead: 256 << 10,
 };
 
-function scene(name, frames, gallery, hfov) {
+function scene(name, frames, gallery, hfov, gnss) {
   const s = { format: "uavloc-scene/1", name, frames, gallery };
   if (hfov) s.camera = { hfov_deg: hfov };
+  if (gnss) s.gnss = gnss;
   return JSON.stringify(s, null, 2);
 }
 
@@ -35,8 +42,9 @@ function seek(video, t) {
   });
 }
 
-// Samples `count` frames evenly (or one every `every` seconds when > 0).
-export async function sampleVideo(file, { count, every }, gallery, hfov, onProgress) {
+// Samples `count` frames evenly (or one every `every` seconds when > 0). `log` ({name, bytes}
+// or null) is the video's DJI flight log; one that does not fit is a note, and the clip loads.
+export async function sampleVideo(file, { count, every }, gallery, hfov, onProgress, log) {
   const video = document.createElement("video");
   video.muted = true;
   video.preload = "auto";
@@ -75,13 +83,23 @@ export async function sampleVideo(file, { count, every }, gallery, hfov, onProgr
       frames.push({ image: name, t: Number(t.toFixed(3)) });
       onProgress((i + 1) / times.length);
     }
-    return { sceneJson: scene(file.name, frames, gallery, hfov), files };
+    const notes = [];
+    let gnss = null;
+    if (log) {
+      try {
+        gnss = flightLog(log.bytes, log.name, frames, d);
+        notes.push(`${log.name}: the drone's GNSS at ${gnss.frames.filter((f) => f).length} of ${frames.length} frames (not exact truth)`);
+      } catch (e) {
+        notes.push(`${e}; the clip is loaded without it`);
+      }
+    }
+    return { sceneJson: scene(file.name, frames, gallery, hfov, gnss), files, notes };
   } finally {
     URL.revokeObjectURL(url);
   }
 }
 
-// An image file as JPEG bytes no larger than LIMITS.maxSide.
+// An image file as JPEG bytes no larger than LIMITS.maxSide, with its own size.
 async function frameOf(f) {
   let bmp;
   try {
@@ -94,22 +112,36 @@ async function frameOf(f) {
   canvas.width = w;
   canvas.height = h;
   canvas.getContext("2d").drawImage(bmp, 0, 0, w, h);
+  const size = [bmp.width, bmp.height];
   bmp.close();
-  return canvasJpeg(canvas);
+  return { jpeg: await canvasJpeg(canvas), size };
 }
 
-// Images in name order become the clip's frames (downscaled to LIMITS.maxSide).
+// Images in name order become the clip's frames (downscaled to LIMITS.maxSide); their EXIF gives
+// the field of view when `hfov` is null, and the drone's GNSS.
 export async function imageScene(images, gallery, hfov) {
   if (images.length < 2) throw new Error(`${images.length} image given; at least 2 frames are needed`);
   if (images.length > LIMITS.maxFrames) throw new Error(`${images.length} images; at most ${LIMITS.maxFrames} frames`);
   const sorted = [...images].sort((a, b) => a.name.localeCompare(b.name, undefined, { numeric: true }));
   const files = new Map();
   const frames = [];
+  const heads = [];
+  const sizes = [];
   for (const [i, f] of sorted.entries()) {
     if (f.size > LIMITS.imageBytes) throw new Error(`${f.name} is over ${LIMITS.imageBytes >> 20} MB`);
     const name = `frames/${String(i).padStart(3, "0")}.jpg`;
-    files.set(name, await frameOf(f));
+    const { jpeg, size } = await frameOf(f);
+    files.set(name, jpeg);
     frames.push({ image: name });
+    heads.push(new Uint8Array(await f.slice(0, LIMITS.exifHead).arrayBuffer()));
+    sizes.push(...size);
   }
-  return { sceneJson: scene(`${images.length} images`, frames, gallery, hfov), files };
+  const meta = clipMetadata(heads, sizes, sorted.map((f) => f.name));
+  const notes = [...meta.warnings];
+  if (hfov === null && meta.hfov_deg !== null) {
+    hfov = meta.hfov_deg;
+    notes.push(`field of view ${hfov.toFixed(1)}° (${meta.hfov_from})`);
+  }
+  if (meta.gnss) notes.push(`the drone's GNSS from ${meta.gnss.source} (not exact truth)`);
+  return { sceneJson: scene(`${images.length} images`, frames, gallery, hfov, meta.gnss), files, notes };
 }

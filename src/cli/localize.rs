@@ -85,9 +85,6 @@ pub(super) fn run(a: Args) -> Result<()> {
     if no_fov {
         clip.hfov_deg = None;
     }
-    for w in &s.metadata.warnings {
-        println!("warning: {w}");
-    }
     if let Some((h, why)) = s.hfov().filter(|_| !no_fov) {
         println!("field of view {h:.2}° ({why})");
     }
@@ -172,8 +169,8 @@ pub(super) fn run(a: Args) -> Result<()> {
 /// The drone's GNSS at each frame's time, from a DJI `.SRT`.
 fn read_flight_log(path: &std::path::Path, frames: &[scene::Frame]) -> Result<scene::Gnss> {
     let name = path.display().to_string();
-    let bytes = scene::read_regular(path, scene::srt::MAX_LOG_BYTES as u64)
-        .map_err(anyhow::Error::msg)?;
+    let bytes =
+        scene::read_regular(path, scene::srt::MAX_LOG_BYTES as u64).map_err(anyhow::Error::msg)?;
     let log = scene::srt::FlightLog::parse(&bytes, &name).map_err(anyhow::Error::msg)?;
     log.gnss(frames).map_err(anyhow::Error::msg)
 }
@@ -181,7 +178,9 @@ fn read_flight_log(path: &std::path::Path, frames: &[scene::Frame]) -> Result<sc
 /// The metrics against the drone's GNSS, under a heading that says what they are.
 pub(super) fn print_gnss_score(s: &scene::Scene, score: &metrics::SceneScore) {
     let source = s.gnss.as_ref().map_or("", |g| g.source.as_str());
-    println!("against the drone's GNSS ({source}; not exact truth: consumer GNSS is off by metres):");
+    println!(
+        "against the drone's GNSS ({source}; not exact truth: consumer GNSS is off by metres):"
+    );
     let m = metrics::aggregate(std::slice::from_ref(score));
     print!("{}", metrics::table(&m));
 }

@@ -354,7 +354,11 @@ fn check(scene: &Path) -> Result<()> {
     }
     if let Some(g) = &s.scene.gnss {
         let n = g.frames.iter().flatten().count();
-        println!("  drone's GNSS: {n} of {} frames ({})", g.frames.len(), g.source);
+        println!(
+            "  drone's GNSS: {n} of {} frames ({})",
+            g.frames.len(),
+            g.source
+        );
     }
     for w in &s.metadata.warnings {
         println!("warning: {w}");

@@ -128,7 +128,9 @@ pub(super) fn structure(s: &Scene, file: &str) -> Result<(), FormatErrors> {
 }
 
 fn gnss(p: &mut Problems, g: &super::Gnss, frames: usize) {
-    p.check(!g.source.trim().is_empty(), "gnss.source", || "is empty".into());
+    p.check(!g.source.trim().is_empty(), "gnss.source", || {
+        "is empty".into()
+    });
     if frames > 0 {
         p.check(g.frames.len() == frames, "gnss.frames", || {
             format!("has {} entries for {frames} frames", g.frames.len())

@@ -24,8 +24,7 @@ const FILM_DIAGONAL_MM: f64 = 43.266_615;
 /// Reads a photo's metadata; a photo without EXIF has none (no error). `width`×`height` is the
 /// decoded image's size, which gives the aspect ratio for a 35 mm equivalent focal length.
 pub fn read(bytes: &[u8], width: u32, height: u32) -> PhotoMetadata {
-    let Ok(exif) = exif::Reader::new().read_from_container(&mut std::io::Cursor::new(bytes))
-    else {
+    let Ok(exif) = exif::Reader::new().read_from_container(&mut std::io::Cursor::new(bytes)) else {
         return PhotoMetadata::default();
     };
     let mut problems = Vec::new();
@@ -52,7 +51,9 @@ fn uint(exif: &Exif, tag: Tag) -> Option<u32> {
 
 fn ascii(exif: &Exif, tag: Tag) -> Option<String> {
     match &exif.get_field(tag, In::PRIMARY)?.value {
-        Value::Ascii(v) => v.first().map(|s| String::from_utf8_lossy(s).trim().to_string()),
+        Value::Ascii(v) => v
+            .first()
+            .map(|s| String::from_utf8_lossy(s).trim().to_string()),
         _ => None,
     }
 }
@@ -136,7 +137,9 @@ fn gps(exif: &Exif) -> Option<GnssFix> {
     };
     let lat = degrees(Tag::GPSLatitude, Tag::GPSLatitudeRef, "S")?;
     let lon = degrees(Tag::GPSLongitude, Tag::GPSLongitudeRef, "W")?;
-    if !(-90.0..=90.0).contains(&lat) || !(-180.0..=180.0).contains(&lon) || (lat, lon) == (0.0, 0.0)
+    if !(-90.0..=90.0).contains(&lat)
+        || !(-180.0..=180.0).contains(&lon)
+        || (lat, lon) == (0.0, 0.0)
     {
         return None;
     }
@@ -171,7 +174,10 @@ pub fn clip_metadata(photos: &[(String, PhotoMetadata)]) -> ClipMetadata {
             warnings.push(format!("{name}: {p}; ignored"));
         }
     }
-    let mut fovs: Vec<f64> = photos.iter().filter_map(|(_, m)| Some(m.hfov.as_ref()?.0)).collect();
+    let mut fovs: Vec<f64> = photos
+        .iter()
+        .filter_map(|(_, m)| Some(m.hfov.as_ref()?.0))
+        .collect();
     let hfov = photos.iter().find_map(|(_, m)| m.hfov.clone()).map(|(_, why)| {
         let (lo, hi) = fovs.iter().fold((f64::MAX, f64::MIN), |(a, b), &f| (a.min(f), b.max(f)));
         if hi - lo > 1.0 {

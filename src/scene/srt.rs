@@ -51,7 +51,11 @@ impl FlightLog {
         let text = String::from_utf8_lossy(bytes).replace("\r\n", "\n");
         let text = text.trim_start_matches('\u{feff}');
         let mut records = Vec::new();
-        for (k, block) in text.split("\n\n").filter(|b| !b.trim().is_empty()).enumerate() {
+        for (k, block) in text
+            .split("\n\n")
+            .filter(|b| !b.trim().is_empty())
+            .enumerate()
+        {
             let mut lines = block.trim().lines();
             let (_index, timing) = (lines.next(), lines.next().unwrap_or(""));
             let (t_s, end_s) = timing_line(timing).ok_or_else(|| {
@@ -158,7 +162,9 @@ impl FlightLog {
         let a = &r[before];
         let fa = a.fix.as_ref()?;
         match r.get(after).filter(|b| b.t_s - a.t_s <= MAX_GAP_S) {
-            Some(LogRecord { t_s, fix: Some(fb), .. }) => {
+            Some(LogRecord {
+                t_s, fix: Some(fb), ..
+            }) => {
                 let w = (t - a.t_s) / (t_s - a.t_s);
                 let mix = |x: f64, y: f64| x + w * (y - x);
                 Some(GnssFix {
@@ -281,7 +287,9 @@ mod tests {
         let f = log.records[0].fix.clone().unwrap();
         assert_eq!((f.lat, f.lon, f.alt_m), (47.37, 8.54, Some(120.0)));
         let mavic2 = "1\r\n00:00:01,000 --> 00:00:02,000\r\n[latitude : 22.5] [longtitude : 113.9] [altitude: 98.5]\r\n";
-        let f = FlightLog::parse(mavic2.as_bytes(), "m2.SRT").unwrap().records[0]
+        let f = FlightLog::parse(mavic2.as_bytes(), "m2.SRT")
+            .unwrap()
+            .records[0]
             .fix
             .clone()
             .unwrap();
@@ -308,7 +316,10 @@ mod tests {
         assert!((mid.lat - 47.37005).abs() < 1e-9 && (mid.alt_m.unwrap() - 120.5).abs() < 1e-9);
         assert_eq!(t[2].as_ref().unwrap().lat, 47.3701);
         let e = log.track(&[0.0, 30.0]).unwrap_err();
-        assert!(e.contains("DJI_0001.SRT") && e.contains("frame 1 is at 30.0 s"), "{e}");
+        assert!(
+            e.contains("DJI_0001.SRT") && e.contains("frame 1 is at 30.0 s"),
+            "{e}"
+        );
         assert!(log.check_duration(0.066).is_ok());
         let e = log.check_duration(61.0).unwrap_err();
         assert!(e.contains("the video is 61.0 s long"), "{e}");
@@ -321,6 +332,10 @@ mod tests {
         let no_fix = "1\n00:00:00,000 --> 00:00:01,000\n[latitude: 0.0] [longitude: 0.0]\n";
         let e = FlightLog::parse(no_fix.as_bytes(), "y.SRT").unwrap_err();
         assert!(e.contains("none of its 1 blocks"), "{e}");
-        assert!(FlightLog::parse(b"", "z.SRT").unwrap_err().contains("no subtitle blocks"));
+        assert!(
+            FlightLog::parse(b"", "z.SRT")
+                .unwrap_err()
+                .contains("no subtitle blocks")
+        );
     }
 }

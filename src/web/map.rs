@@ -36,6 +36,9 @@ pub struct MapView {
     frames: Vec<FrameView>,
     #[serde(default)]
     truth: Vec<TruthView>,
+    /// The drone's own GNSS positions (not exact truth).
+    #[serde(default)]
+    gnss: Vec<LatLon>,
     #[serde(default)]
     candidates: Vec<CandidateView>,
     overlay: Option<OverlayView>,
@@ -201,6 +204,11 @@ pub fn show_results(view: JsValue) -> Result<(), JsValue> {
         }
         if !v.truth.is_empty() {
             add("Ground truth", truth(&v.truth))?;
+        }
+        if !v.gnss.is_empty() {
+            let g = LayerGroup::new();
+            g.add_layer(&line(&v.gnss, "#ffd600", 2.0, Some("2 5")));
+            add("Drone's GNSS (not exact truth)", g)?;
         }
         add("Estimated trajectory", trajectory(&v.frames, &mut extent)?)?;
         let control = layers_control(&Object::new(), &overlays);

@@ -96,6 +96,60 @@ pub fn evaluate(
         .map_err(|e| err(e.to_string()))
 }
 
+/// What a clip's photos' EXIF says. `heads[i]` is photo `i`'s first bytes (which hold its EXIF),
+/// `sizes` its decoded width and height (two numbers per photo), `names` its frame path.
+/// Returns `{hfov_deg, hfov_from, gnss, warnings}` (`hfov_deg` and `gnss` null when none says).
+#[wasm_bindgen(js_name = clipMetadata)]
+pub fn clip_metadata(
+    heads: js_sys::Array,
+    sizes: Vec<u32>,
+    names: Vec<String>,
+) -> Result<JsValue, JsValue> {
+    if sizes.len() != 2 * heads.length() as usize || names.len() != heads.length() as usize {
+        return Err(JsValue::from_str(
+            "clipMetadata: one name and two sizes per photo",
+        ));
+    }
+    let read: Vec<(String, crate::scene::exif::PhotoMetadata)> = heads
+        .iter()
+        .zip(names)
+        .enumerate()
+        .map(|(i, (h, name))| {
+            let bytes = js_sys::Uint8Array::new(&h).to_vec();
+            let m = crate::scene::exif::read(&bytes, sizes[2 * i], sizes[2 * i + 1]);
+            (name, m)
+        })
+        .collect();
+    let m = crate::scene::exif::clip_metadata(&read);
+    let out = serde_json::json!({
+        "hfov_deg": m.hfov.as_ref().map(|h| h.0),
+        "hfov_from": m.hfov.as_ref().map(|h| format!("EXIF: {}", h.1)),
+        "gnss": m.gnss,
+        "warnings": m.warnings,
+    });
+    out.serialize(&serde_wasm_bindgen::Serializer::json_compatible())
+        .map_err(|e| JsValue::from_str(&e.to_string()))
+}
+
+/// A DJI flight log (`.SRT`) matched to a video `duration_s` long whose frames are `frames`
+/// (`[{image, t}]`): returns the scene's `gnss`, or throws one line naming the file.
+#[wasm_bindgen(js_name = flightLog)]
+pub fn flight_log(
+    bytes: &[u8],
+    name: &str,
+    frames: JsValue,
+    duration_s: f64,
+) -> Result<JsValue, JsValue> {
+    let err = |e: String| JsValue::from_str(&e);
+    let frames: Vec<crate::scene::Frame> =
+        serde_wasm_bindgen::from_value(frames).map_err(|e| err(format!("frames: {e}")))?;
+    let log = crate::scene::srt::FlightLog::parse(bytes, name).map_err(err)?;
+    log.check_duration(duration_s).map_err(err)?;
+    let g = log.gnss(&frames).map_err(err)?;
+    g.serialize(&serde_wasm_bindgen::Serializer::json_compatible())
+        .map_err(|e| err(e.to_string()))
+}
+
 /// The files of a scene zip as a `Map` from path (relative to its scene.json) to bytes.
 #[wasm_bindgen(js_name = unzipScene)]
 pub fn unzip_scene(bytes: &[u8], name: &str) -> Result<js_sys::Map, JsValue> {

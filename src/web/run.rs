@@ -205,6 +205,11 @@ struct Page<'a> {
     registered: usize,
     points: usize,
     truth: Vec<Truth>,
+    /// The drone's GNSS (the scene's `gnss`): its located fixes, where they came from, and the
+    /// metrics against it (not exact truth).
+    gnss: Vec<crate::scene::GnssFix>,
+    gnss_source: Option<&'a str>,
+    gnss_metrics: Option<serde_json::Value>,
     candidates: Vec<CandidateView>,
     bev: Option<BevView>,
 }
@@ -274,6 +279,10 @@ fn page(s: &LoadedScene, run: &SceneRun) -> Result<JsValue, JsValue> {
             .map(|(name, svg)| Plot { name, svg })
             .collect()
     });
+    let gnss_metrics =
+        crate::metrics::score_gnss(&s.scene, &s.footprints, &run.result, "result.json")
+            .and_then(Result::ok)
+            .map(|m| crate::metrics::aggregate(std::slice::from_ref(&m)));
     let truth_fp = s
         .scene
         .ground_truth
@@ -337,6 +346,13 @@ fn page(s: &LoadedScene, run: &SceneRun) -> Result<JsValue, JsValue> {
                 })
                 .collect()
         }),
+        gnss: s
+            .scene
+            .gnss
+            .as_ref()
+            .map_or(Vec::new(), |g| g.frames.iter().flatten().cloned().collect()),
+        gnss_source: s.scene.gnss.as_ref().map(|g| g.source.as_str()),
+        gnss_metrics,
         candidates,
         bev: loc.map(|l| BevView {
             width: l.bev.frame.width,

@@ -5,7 +5,9 @@
 // then chooses the learned matcher (XFeat's weights from /models/, twice: downloaded, then from
 // browser storage); then runs the demo with the VGGT engine on the vggt-tiny fixture's weights (served under
 // /scene/vggt-tiny/), loads them again from browser storage, forgets them, and asks for a URL
-// that answers 404; last, in a browser without WebGPU, runs it on the CPU fallback.
+// that answers 404; drops two real photos (their EXIF gives the field of view and the drone's
+// GNSS) with a flight log but no video; last, in a browser without WebGPU, runs it on the CPU
+// fallback.
 // Usage: node tests/e2e/app.mjs UAVLOC_BIN SCENE_DIR SCREENSHOT.png
 import { spawn } from "node:child_process";
 import { writeFileSync, mkdirSync, copyFileSync, existsSync } from "node:fs";
@@ -128,6 +130,7 @@ try {
   await uploadLimits(page);
   await learnedWeights(page);
   await vggtRun(page);
+  await photoMetadata(page);
   const real = consoleErrors.filter((e) => !e.includes("favicon"));
   if (real.length) console.log(`e2e: console errors: ${real.join(" | ")}`);
   await cpuFallback();
@@ -265,4 +268,22 @@ async function vggtRun(page) {
   console.log(`e2e: missing weights: "${err}"`);
   if (!err.includes("HTTP 404")) fail(`unclear message for missing weights: ${err}`);
   if (await page.isDisabled("#demo")) fail("the demo button is disabled after a failed weights load");
+}
+
+// Two real photos dropped (tests/data/exif, CC0): the field of view and the drone's GNSS come from
+// their EXIF; a DJI flight log dropped without its video is named, and the photos still load.
+async function photoMetadata(page) {
+  const dir = join(import.meta.dirname, "../data/exif");
+  const srt = join(tmpdir(), "DJI_0001.SRT");
+  writeFileSync(srt, "1\n00:00:00,000 --> 00:00:01,000\n[latitude: 30.17] [longitude: -98.09]\n");
+  await page.$eval("#messages", (e) => e.replaceChildren());
+  await page.setInputFiles("#files", [join(dir, "IMG_9360.jpg"), join(dir, "IMG_9361.jpg"), srt]);
+  await page.waitForFunction(() => /drone's GNSS/.test(document.getElementById("clip-info").textContent), null, { timeout: 30000 });
+  const notes = await page.$$eval("#messages li", (l) => l.map((e) => e.textContent));
+  console.log(`e2e: photos' EXIF: ${notes.join(" | ")}`);
+  if (!notes.some((n) => /^field of view 69\.\d° \(EXIF: focal 4\.50 mm on a 6\.\d\d mm-wide sensor\)$/.test(n))) fail(`no field of view from the EXIF: ${notes.join(" | ")}`);
+  if (!notes.some((n) => n.includes("the drone's GNSS from the photos' EXIF GPS"))) fail(`no GNSS from the EXIF: ${notes.join(" | ")}`);
+  if (!notes.some((n) => n.includes("DJI_0001.SRT: a DJI flight log goes with its video"))) fail(`a lone flight log was not named: ${notes.join(" | ")}`);
+  const info = await page.textContent("#clip-info");
+  if (!info.startsWith("2 images: 2 frames")) fail(`the photos did not load: ${info}`);
 }
