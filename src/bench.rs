@@ -5,6 +5,7 @@
 //! [`report`] prints and writes both.
 
 pub mod appearance;
+pub mod real;
 pub mod report;
 
 use crate::localize::{LocalizeOptions, Matcher, Validation, groundwork, localize};

@@ -69,8 +69,14 @@ fn a_real_photos_exif_gives_its_field_of_view_and_gps() {
         assert!((hfov - 69.1).abs() < 0.6, "{hfov} ({why})");
         assert!(why.contains("focal 4.50 mm"), "{why}");
         let fix = m.fix.expect("a GPS fix");
-        assert!((fix.lat - f["lat"].as_f64().unwrap()).abs() < 1e-6, "{fix:?}");
-        assert!((fix.lon - f["lon"].as_f64().unwrap()).abs() < 1e-6, "{fix:?}");
+        assert!(
+            (fix.lat - f["lat"].as_f64().unwrap()).abs() < 1e-6,
+            "{fix:?}"
+        );
+        assert!(
+            (fix.lon - f["lon"].as_f64().unwrap()).abs() < 1e-6,
+            "{fix:?}"
+        );
         assert!((fix.alt_m.unwrap() - f["alt_msl_m"].as_f64().unwrap()).abs() < 0.05);
         assert!(m.problems.is_empty(), "{:?}", m.problems);
     }

@@ -110,6 +110,7 @@ pub(super) fn run(a: Args) -> Result<()> {
         }
         Suite::GallerySize => gallery_size(&cache, refine)?,
         Suite::University1652 | Suite::Sues200 => datasets(suite, data, height, clip)?,
+        Suite::Real => real(data, clip)?,
     };
     std::fs::create_dir_all(&out).with_context(|| out.display().to_string())?;
     let report = serde_json::json!({
@@ -197,6 +198,27 @@ fn gallery_size(cache: &std::path::Path, refine: usize) -> Result<SuiteOutput> {
     Ok(SuiteOutput {
         metrics,
         scenes: crate::bench::report::prepared_json(&p),
+        plots: Vec::new(),
+    })
+}
+
+/// The caliterra photos (`data`, else the shared folder's `data/caliterra/images`) against
+/// their GPS.
+fn real(data: Option<PathBuf>, window: usize) -> Result<SuiteOutput> {
+    let dir = match data {
+        Some(d) => d,
+        None => crate::bench::real::shared_caliterra().ok_or_else(|| {
+            anyhow::anyhow!("--data DIR (the caliterra images): no shared folder found (UAVLOC_SHARED, ../shared, /work/shared)")
+        })?,
+    };
+    if window < 3 {
+        bail!("--clip {window}: a window of at least 3 photos is needed to align to GPS");
+    }
+    let (metrics, scenes) =
+        crate::bench::real::caliterra(&dir, window).map_err(anyhow::Error::msg)?;
+    Ok(SuiteOutput {
+        metrics,
+        scenes,
         plots: Vec::new(),
     })
 }

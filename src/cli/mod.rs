@@ -171,6 +171,9 @@ enum Suite {
     GallerySize,
     University1652,
     Sues200,
+    /// Real photos with GPS (the caliterra flight, `--data` or the shared folder's): every
+    /// photo and every `--clip` consecutive ones reconstructed, the camera centres against GPS.
+    Real,
 }
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
