@@ -1,11 +1,12 @@
 //! `bench --suite real`: the classical engine on real photos with GPS (the caliterra flight: 75
 //! nadir photos, CC0). Every photo together, and every window of consecutive photos, is
-//! reconstructed with the field of view from the photos' EXIF; the camera centres are aligned
-//! to the photos' GPS by a similarity (Umeyama) and their residuals measured. Consumer GPS is off
+//! reconstructed with the field of view from the photos' EXIF; the camera centres, levelled by
+//! the fitted ground, are aligned to the photos' GPS by a 2-D similarity and their residuals
+//! measured. Consumer GPS is off
 //! by metres (its altitude more), so the figures bound the reconstruction's error from above.
 
 use crate::geo::{self, LatLon};
-use crate::reconstruct::{ClassicalEngine, Clip, Engine, Reconstruction, accuracy::umeyama};
+use crate::reconstruct::{ClassicalEngine, Clip, Engine, Reconstruction};
 use crate::scene::{GnssFix, exif};
 use nalgebra::Vector3;
 use serde_json::{Value, json};
@@ -81,42 +82,106 @@ pub struct GpsAgreement {
     pub frames: usize,
     pub horizontal_median_m: f64,
     pub horizontal_max_m: f64,
-    pub vertical_median_m: f64,
     /// Metres per reconstruction unit.
     pub scale: f64,
+    /// The cameras' heights above the fitted ground, in metres (least, greatest): what the
+    /// reconstruction says of the flight's altitude, which GPS altitude does not reliably.
+    pub height_m: (f64, f64),
 }
 
-/// Aligns the registered centres that have a GPS fix to it (east, north, up around the first
-/// fix); `None` for fewer than 3 such centres or a degenerate (collinear) set.
+/// Levels the reconstruction by its fitted ground plane, then aligns the registered centres that
+/// have a GPS fix to it by a 2-D similarity (east, north around the first fix). GPS altitude is
+/// not used: consumer GPS altitude wanders by tens of metres (caliterra's climbs 114 m in a
+/// 2.5-minute survey), and a 3-D similarity would tilt the track to follow it. `None` for fewer
+/// than 3 such centres, no ground plane, or a degenerate set.
 pub fn gps_agreement(rec: &Reconstruction, fixes: &[Option<GnssFix>]) -> Option<GpsAgreement> {
     let origin = fixes.iter().flatten().next()?;
     let o = LatLon::new(origin.lat, origin.lon);
-    let (mut src, mut dst) = (Vec::new(), Vec::new());
+    let cameras: Vec<Vector3<f64>> = rec
+        .frames
+        .iter()
+        .filter_map(|f| Some(f.camera_to_world?.t))
+        .collect();
+    let points: Vec<Vector3<f64>> = rec.points.iter().map(|p| p.xyz).collect();
+    let plane = crate::localize::ground::fit(&points, &cameras, 1)
+        .ok()?
+        .plane;
+    let n = plane.normal;
+    let u = n
+        .cross(&if n.x.abs() < 0.9 {
+            Vector3::x()
+        } else {
+            Vector3::y()
+        })
+        .normalize();
+    let v = n.cross(&u);
+    let (mut src, mut dst, mut heights) = (Vec::new(), Vec::new(), Vec::new());
     for (f, fix) in rec.frames.iter().zip(fixes) {
         if let (Some(pose), Some(fix)) = (&f.camera_to_world, fix) {
-            let (e, n) = geo::east_north(o, LatLon::new(fix.lat, fix.lon));
-            let up = fix.alt_m.zip(origin.alt_m).map_or(0.0, |(a, b)| a - b);
-            src.push(pose.t);
-            dst.push(Vector3::new(e, n, up));
+            let (e, nn) = geo::east_north(o, LatLon::new(fix.lat, fix.lon));
+            src.push([u.dot(&pose.t), v.dot(&pose.t)]);
+            dst.push([e, nn]);
+            heights.push(plane.height(&pose.t));
         }
     }
-    let sim = umeyama(&src, &dst)?;
-    let mut horizontal: Vec<f64> = Vec::new();
-    let mut vertical: Vec<f64> = Vec::new();
-    for (a, b) in src.iter().zip(&dst) {
-        let d = sim.apply(a) - b;
-        horizontal.push(d.x.hypot(d.y));
-        vertical.push(d.z.abs());
-    }
+    let (scale, map) = similarity_2d(&src, &dst)?;
+    let mut horizontal: Vec<f64> = src
+        .iter()
+        .zip(&dst)
+        .map(|(a, b)| {
+            let m = map(*a);
+            (m[0] - b[0]).hypot(m[1] - b[1])
+        })
+        .collect();
     let max = horizontal.iter().fold(0.0f64, |m, &x| m.max(x));
+    let (lo, hi) = heights
+        .iter()
+        .fold((f64::MAX, f64::MIN), |(a, b), &h| (a.min(h), b.max(h)));
     Some(GpsAgreement {
         registered: rec.registered().len(),
         frames: rec.frames.len(),
         horizontal_median_m: crate::metrics::median(&mut horizontal),
         horizontal_max_m: max,
-        vertical_median_m: crate::metrics::median(&mut vertical),
-        scale: sim.s,
+        scale,
+        height_m: (lo * scale, hi * scale),
     })
+}
+
+/// The least-squares similarity (scale, rotation, shift; no reflection) of the plane taking
+/// `src[i]` to `dst[i]`: in complex numbers `w = a·z + b` with `a = Σ conj(z̄ᵢ)·w̄ᵢ / Σ|z̄ᵢ|²` over
+/// the centred points. Returns the scale `|a|` and the map; `None` for fewer than 3 points or
+/// all at one place.
+fn similarity_2d(
+    src: &[[f64; 2]],
+    dst: &[[f64; 2]],
+) -> Option<(f64, impl Fn([f64; 2]) -> [f64; 2])> {
+    let n = src.len();
+    if n < 3 || dst.len() != n {
+        return None;
+    }
+    let mean = |v: &[[f64; 2]]| {
+        let s = v.iter().fold([0.0, 0.0], |a, p| [a[0] + p[0], a[1] + p[1]]);
+        [s[0] / n as f64, s[1] / n as f64]
+    };
+    let (ms, md) = (mean(src), mean(dst));
+    let (mut re, mut im, mut var) = (0.0, 0.0, 0.0);
+    for (z, w) in src.iter().zip(dst) {
+        let (zx, zy) = (z[0] - ms[0], z[1] - ms[1]);
+        let (wx, wy) = (w[0] - md[0], w[1] - md[1]);
+        // conj(z)·w
+        re += zx * wx + zy * wy;
+        im += zx * wy - zy * wx;
+        var += zx * zx + zy * zy;
+    }
+    if var < 1e-18 {
+        return None;
+    }
+    let (ar, ai) = (re / var, im / var);
+    let map = move |z: [f64; 2]| {
+        let (zx, zy) = (z[0] - ms[0], z[1] - ms[1]);
+        [md[0] + ar * zx - ai * zy, md[1] + ar * zy + ai * zx]
+    };
+    Some((ar.hypot(ai), map))
 }
 
 /// Reconstructs frames `range` of `photos` and measures them against the GPS.
@@ -149,7 +214,7 @@ fn row(id: String, a: &Result<(Option<GpsAgreement>, f64), String>) -> Value {
         Ok((Some(g), s)) => json!({
             "id": id, "registered": g.registered, "frames": g.frames,
             "horizontal_median_m": g.horizontal_median_m, "horizontal_max_m": g.horizontal_max_m,
-            "vertical_median_m": g.vertical_median_m, "seconds": s,
+            "height_m": [g.height_m.0, g.height_m.1], "seconds": s,
         }),
         Ok((None, s)) => {
             json!({"id": id, "error": "fewer than 3 registered centres, or collinear", "seconds": s})
