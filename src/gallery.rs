@@ -3,7 +3,7 @@
 
 use crate::localize::GalleryTile;
 use crate::localize::absolute::TileGeo;
-use crate::scene::{Gallery, LoadedScene, geotiff, xyz};
+use crate::scene::{Gallery, LoadedScene, geotiff, wms, xyz};
 #[cfg(not(target_arch = "wasm32"))]
 use std::path::{Path, PathBuf};
 
@@ -36,6 +36,34 @@ pub fn load(s: &LoadedScene) -> Result<(Vec<GalleryTile>, Vec<String>), String> 
                         geo: geo(fp),
                     });
                 }
+            }
+        }
+        Gallery::Wms(src) => {
+            let fps = &s.footprints;
+            let got = crate::par::map(fps.len(), |k| {
+                let url = wms::getmap_url(src, &fps[k]);
+                let bytes = s
+                    .files
+                    .read(&url)
+                    .map_err(|e| format!("candidate {}: {e}", fps[k].id))?;
+                wms::answer(&bytes, &fps[k])
+            });
+            for (fp, r) in fps.iter().zip(got) {
+                match r {
+                    Ok(image) => tiles.push(GalleryTile {
+                        id: fp.id.clone(),
+                        image,
+                        geo: geo(fp),
+                    }),
+                    Err(e) => warnings.push(format!("gallery: {e}")),
+                }
+            }
+            if tiles.is_empty() {
+                return Err(format!(
+                    "gallery: none of the {} WMS candidates arrived ({})",
+                    fps.len(),
+                    warnings.first().map_or("", |w| w.as_str())
+                ));
             }
         }
         Gallery::Geotiff(src) => {

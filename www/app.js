@@ -73,7 +73,8 @@ function setClip(sceneJson, files, base, label) {
   current = { sceneJson, files, base, label, scene };
   showStrip(scene, files);
   const g = scene.gallery;
-  const gallery = g.kind === "tiles" ? `${g.tiles.length} tiles` : g.kind === "geotiff" ? `GeoTIFF ${g.url}` : `XYZ z${g.zoom} ${g.url}`;
+  const gallery = g.kind === "tiles" ? `${g.tiles.length} tiles` : g.kind === "geotiff" ? `GeoTIFF ${g.url}` :
+    g.kind === "wms" ? `WMS ${g.url} (${g.layers})` : `XYZ z${g.zoom} ${g.url}`;
   $("clip-info").textContent = `${label}: ${scene.frames.length} frames, gallery ${gallery}` +
     (scene.ground_truth ? ", with ground truth" : "") + (scene.gnss ? `, with the drone's GNSS (${scene.gnss.source})` : "");
   if (g.kind === "xyz") {
@@ -140,6 +141,12 @@ function satelliteForm() {
     return noArea ? g : { ...g, bbox };
   }
   if (noArea) throw new Error("set the search area: type W, S, E, N, draw it on the map or use the map view");
+  const wms = $("wms-url").value.trim();
+  if (wms) {
+    if (!/^https?:\/\//.test(wms)) throw new Error("the WMS URL must be http(s)://");
+    return { kind: "wms", url: wms, layers: $("wms-layers").value.trim(), crs: $("wms-crs").value, bbox,
+      crop_px: num("xyz-crop"), stride_px: num("xyz-stride"), meters_per_pixel: num("wms-mpp") };
+  }
   const url = checkedUrl();
   return { kind: "xyz", url, zoom: num("xyz-zoom"), bbox, crop_px: num("xyz-crop"), stride_px: num("xyz-stride") };
 }

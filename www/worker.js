@@ -55,7 +55,7 @@ async function fetchTiles(sceneJson, files, base) {
   await Promise.all(Array.from({ length: CONCURRENCY }, next));
   if (failed.size) {
     const first = [...failed].slice(0, 3).map(([u, why]) => `${u}: ${why}`).join("; ");
-    postMessage({ kind: "warning", text: `${failed.size} satellite tiles could not be fetched and are left black (${first}${failed.size > 3 ? "; …" : ""})` });
+    postMessage({ kind: "warning", text: `${failed.size} satellite images could not be fetched (XYZ tiles are left black, WMS candidates out: ${first}${failed.size > 3 ? "; …" : ""})` });
   }
   return failed;
 }

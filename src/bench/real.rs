@@ -10,6 +10,7 @@ use crate::reconstruct::{ClassicalEngine, Clip, Engine, Reconstruction};
 use crate::scene::{GnssFix, exif};
 use nalgebra::Vector3;
 use serde_json::{Value, json};
+use std::collections::HashMap;
 use std::path::Path;
 
 /// The shared folder's caliterra photos: `$UAVLOC_SHARED`, `../shared` beside the crate, or
@@ -184,11 +185,22 @@ fn similarity_2d(
     Some((ar.hypot(ai), map))
 }
 
-/// Reconstructs frames `range` of `photos` and measures them against the GPS.
+/// One reconstruction's figures: against the GPS, against COLMAP's centres (median and largest
+/// distance in metres), and its time.
+#[derive(Debug, Clone, PartialEq)]
+pub struct WindowRun {
+    pub gps: Option<GpsAgreement>,
+    pub colmap_m: Option<(f64, f64)>,
+    pub seconds: f64,
+}
+
+/// Reconstructs frames `range` of `photos` and measures them against the GPS and, when given,
+/// COLMAP's centres in metres (one per photo).
 pub fn reconstruct_window(
     photos: &Photos,
     range: std::ops::Range<usize>,
-) -> Result<(Option<GpsAgreement>, f64), String> {
+    colmap: Option<&[Option<Vector3<f64>>]>,
+) -> Result<WindowRun, String> {
     let clip = Clip {
         frames: photos.clip.frames[range.clone()].to_vec(),
         names: photos.clip.names[range.clone()].to_vec(),
@@ -203,24 +215,120 @@ pub fn reconstruct_window(
             clip.names[clip.names.len() - 1]
         )
     })?;
-    Ok((
-        gps_agreement(&rec, &photos.fixes[range]),
-        t.elapsed().as_secs_f64(),
-    ))
+    Ok(WindowRun {
+        gps: gps_agreement(&rec, &photos.fixes[range.clone()]),
+        colmap_m: colmap.and_then(|c| agreement_with(&rec, &c[range])),
+        seconds: t.elapsed().as_secs_f64(),
+    })
 }
 
-fn row(id: String, a: &Result<(Option<GpsAgreement>, f64), String>) -> Value {
+/// Reference camera centres from COLMAP, by photo name (tests/data/caliterra, made by
+/// scripts/colmap_caliterra.sh), in COLMAP's frame.
+pub fn colmap_centres(path: &Path) -> Result<HashMap<String, Vector3<f64>>, String> {
+    #[derive(serde::Deserialize)]
+    struct Doc {
+        centres: HashMap<String, [f64; 3]>,
+    }
+    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let d: Doc = serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
+    Ok(d.centres
+        .into_iter()
+        .map(|(k, c)| (k, Vector3::from(c)))
+        .collect())
+}
+
+/// COLMAP's centres of `names` in metres east, north and up of the first GPS fix: COLMAP's
+/// frame carried onto the GPS by one 3-D similarity over the whole flight (for its scale and
+/// orientation; its residuals are GPS's error against COLMAP, returned as their median).
+pub fn colmap_in_metres(
+    colmap: &HashMap<String, Vector3<f64>>,
+    names: &[String],
+    fixes: &[Option<GnssFix>],
+) -> Option<(Vec<Option<Vector3<f64>>>, f64)> {
+    let origin = fixes.iter().flatten().next()?;
+    let o = LatLon::new(origin.lat, origin.lon);
+    let enu = |f: &GnssFix| {
+        let (e, n) = geo::east_north(o, LatLon::new(f.lat, f.lon));
+        Vector3::new(e, n, f.alt_m.zip(origin.alt_m).map_or(0.0, |(a, b)| a - b))
+    };
+    let pairs: Vec<(Vector3<f64>, Vector3<f64>)> = names
+        .iter()
+        .zip(fixes)
+        .filter_map(|(n, f)| Some((*colmap.get(n)?, enu(f.as_ref()?))))
+        .collect();
+    let (src, dst): (Vec<_>, Vec<_>) = pairs.iter().copied().unzip();
+    let sim = crate::reconstruct::accuracy::umeyama(&src, &dst)?;
+    let mut gps_error: Vec<f64> = pairs
+        .iter()
+        .map(|(c, g)| {
+            let d = sim.apply(c) - g;
+            d.x.hypot(d.y)
+        })
+        .collect();
+    let out = names
+        .iter()
+        .map(|n| Some(sim.apply(colmap.get(n)?)))
+        .collect();
+    Some((out, crate::metrics::median(&mut gps_error)))
+}
+
+/// The median and largest distance (in the reference's units) of the registered centres to
+/// `reference` after the 3-D similarity that best aligns them.
+pub fn agreement_with(
+    rec: &Reconstruction,
+    reference: &[Option<Vector3<f64>>],
+) -> Option<(f64, f64)> {
+    let (src, dst): (Vec<_>, Vec<_>) = rec
+        .frames
+        .iter()
+        .zip(reference)
+        .filter_map(|(f, r)| Some((f.camera_to_world?.t, (*r)?)))
+        .unzip();
+    let sim = crate::reconstruct::accuracy::umeyama(&src, &dst)?;
+    let mut d: Vec<f64> = src
+        .iter()
+        .zip(&dst)
+        .map(|(a, b)| (sim.apply(a) - b).norm())
+        .collect();
+    let max = d.iter().fold(0.0f64, |m, &x| m.max(x));
+    Some((crate::metrics::median(&mut d), max))
+}
+
+fn row(id: String, a: &Result<WindowRun, String>) -> Value {
     match a {
-        Ok((Some(g), s)) => json!({
-            "id": id, "registered": g.registered, "frames": g.frames,
-            "horizontal_median_m": g.horizontal_median_m, "horizontal_max_m": g.horizontal_max_m,
-            "height_m": [g.height_m.0, g.height_m.1], "seconds": s,
-        }),
-        Ok((None, s)) => {
-            json!({"id": id, "error": "fewer than 3 registered centres, or collinear", "seconds": s})
+        Ok(w) => {
+            let mut v = json!({"id": id, "seconds": w.seconds});
+            if let Some(g) = &w.gps {
+                v["registered"] = json!(g.registered);
+                v["frames"] = json!(g.frames);
+                v["gps_horizontal_median_m"] = json!(g.horizontal_median_m);
+                v["gps_horizontal_max_m"] = json!(g.horizontal_max_m);
+                v["height_m"] = json!([g.height_m.0, g.height_m.1]);
+            } else {
+                v["error"] =
+                    json!("fewer than 3 registered centres, no ground plane, or collinear");
+            }
+            if let Some((median, max)) = w.colmap_m {
+                v["colmap_median_m"] = json!(median);
+                v["colmap_max_m"] = json!(max);
+            }
+            v
         }
         Err(e) => json!({"id": id, "error": e}),
     }
+}
+
+/// The figures of a set of windows: the median and largest of their medians, and their largest.
+fn spread(runs: &[(f64, f64)]) -> Value {
+    let mut medians: Vec<f64> = runs.iter().map(|r| r.0).collect();
+    let most = |v: &[f64]| v.iter().fold(0.0f64, |m, &x| m.max(x));
+    let max: Vec<f64> = runs.iter().map(|r| r.1).collect();
+    json!({"median_of_medians": crate::metrics::median(&mut medians.clone()), "largest_median": most(&medians), "largest": most(&max), "count": runs.len()})
+}
+
+/// Where `bench --suite real` finds COLMAP's centres of the caliterra photos.
+pub fn colmap_fixture() -> std::path::PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/caliterra/colmap_centres.json")
 }
 
 /// The caliterra rows: every photo, then every `window` consecutive photos.
@@ -239,12 +347,25 @@ pub fn caliterra(dir: &Path, window: usize) -> Result<(Value, Vec<Value>), Strin
             .as_deref()
             .unwrap_or("no EXIF focal length")
     );
-    let all = reconstruct_window(&photos, 0..n);
+    let colmap = match colmap_centres(&colmap_fixture()) {
+        Ok(c) => colmap_in_metres(&c, &photos.clip.names, &photos.fixes),
+        Err(e) => {
+            println!("  no COLMAP reference ({e}): GPS only");
+            None
+        }
+    };
+    if let Some((_, gps_error)) = &colmap {
+        println!(
+            "  the photos' GPS against COLMAP's centres (one similarity): median {gps_error:.2} m"
+        );
+    }
+    let reference = colmap.as_ref().map(|c| c.0.as_slice());
+    let all = reconstruct_window(&photos, 0..n, reference);
     let mut rows = vec![row(format!("all {n}"), &all)];
     println!("  {}", rows[0]);
     let mut windows = Vec::new();
     for s in 0..=n.saturating_sub(window) {
-        let r = reconstruct_window(&photos, s..s + window);
+        let r = reconstruct_window(&photos, s..s + window, reference);
         let v = row(
             format!(
                 "{}–{}",
@@ -254,26 +375,32 @@ pub fn caliterra(dir: &Path, window: usize) -> Result<(Value, Vec<Value>), Strin
             &r,
         );
         println!("  {v}");
-        windows.push(r);
         rows.push(v);
+        windows.push(r);
     }
-    let ok: Vec<&GpsAgreement> = windows
+    let ok: Vec<&WindowRun> = windows.iter().filter_map(|w| w.as_ref().ok()).collect();
+    let gps: Vec<(f64, f64)> = ok
         .iter()
-        .filter_map(|w| w.as_ref().ok()?.0.as_ref())
+        .filter_map(|w| w.gps.as_ref())
+        .map(|g| (g.horizontal_median_m, g.horizontal_max_m))
         .collect();
-    let mut medians: Vec<f64> = ok.iter().map(|g| g.horizontal_median_m).collect();
-    let worst = ok.iter().map(|g| g.horizontal_max_m).fold(0.0f64, f64::max);
-    let complete = ok.iter().filter(|g| g.registered == g.frames).count();
+    let against_colmap: Vec<(f64, f64)> = ok.iter().filter_map(|w| w.colmap_m).collect();
+    let complete = ok
+        .iter()
+        .filter_map(|w| w.gps.as_ref())
+        .filter(|g| g.registered == g.frames)
+        .count();
     let summary = json!({
         "photos": n,
         "hfov_deg": photos.clip.hfov_deg,
+        "gps_against_colmap_median_m": colmap.as_ref().map(|c| c.1),
         "all": rows[0],
         "window": window,
         "windows": windows.len(),
-        "windows_aligned": ok.len(),
+        "windows_reconstructed": ok.len(),
         "windows_fully_registered": complete,
-        "window_horizontal_median_m": {"median": crate::metrics::median(&mut medians), "max": medians.iter().fold(0.0f64, |m, &x| m.max(x))},
-        "window_horizontal_max_m": worst,
+        "windows_against_gps_horizontal_m": spread(&gps),
+        "windows_against_colmap_m": spread(&against_colmap),
     });
     Ok((summary, rows))
 }

@@ -31,7 +31,9 @@ struct Cli {
 #[derive(Subcommand)]
 enum Command {
     /// Check a scene (a folder with scene.json, or the file): its structure, that every image
-    /// exists and decodes, and the ground truth; print a summary. Exit 1 with one line per problem.
+    /// exists and decodes (an XYZ or WMS gallery's fetched), and the ground truth; print a
+    /// summary with the field of view and the drone's GNSS (its `gnss`, or its photos' EXIF).
+    /// Exit 1 with one line per problem.
     Check {
         /// Scene folder or scene.json.
         scene: PathBuf,
@@ -325,7 +327,7 @@ fn run(cli: Cli) -> Result<()> {
     }
 }
 
-/// `uavloc check`: the scene loads, and an XYZ gallery's tiles arrive.
+/// `uavloc check`: the scene loads, and an XYZ or WMS gallery's images arrive.
 fn check(scene: &Path) -> Result<()> {
     let s = scene::load(scene)?;
     if let scene::Gallery::Xyz(src) = &s.scene.gallery {
@@ -336,10 +338,18 @@ fn check(scene: &Path) -> Result<()> {
             println!("warning: {f}");
         }
     }
+    if let scene::Gallery::Wms(_) = &s.scene.gallery {
+        // Every candidate is asked for: the gallery fails when none arrives.
+        let (_, warnings) = crate::gallery::load(&s).map_err(anyhow::Error::msg)?;
+        for w in &warnings {
+            println!("warning: {w}");
+        }
+    }
     let kind = match &s.scene.gallery {
         scene::Gallery::Tiles { .. } => "tiles",
         scene::Gallery::Xyz(_) => "xyz",
         scene::Gallery::Geotiff(_) => "geotiff",
+        scene::Gallery::Wms(_) => "wms",
     };
     println!(
         "{}: scene {:?}: {} frames, {} gallery candidates ({kind}), ground truth: {}",

@@ -113,7 +113,7 @@ pub(super) fn run(a: Args) -> Result<()> {
         s.scene.frames.len(),
         match &s.scene.gallery {
             scene::Gallery::Tiles { tiles } => tiles.len(),
-            scene::Gallery::Xyz(_) | scene::Gallery::Geotiff(_) => 0,
+            scene::Gallery::Xyz(_) | scene::Gallery::Geotiff(_) | scene::Gallery::Wms(_) => 0,
         },
         s.scene
             .ground_truth

@@ -81,6 +81,13 @@ pub(super) fn structure(s: &Scene, file: &str) -> Result<(), FormatErrors> {
                 Vec::new()
             }
         },
+        Gallery::Wms(src) => match super::wms::candidates(src) {
+            Ok(c) => c.into_iter().map(|c| c.id).collect(),
+            Err(e) => {
+                p.add(format!("gallery.{}", e.field), e.problem);
+                Vec::new()
+            }
+        },
         // Its candidates need the file: only the source's own fields are checked here.
         Gallery::Geotiff(src) => {
             if let Err(e) = geotiff::check(src) {

@@ -9,7 +9,7 @@ use std::collections::HashMap;
 
 /// Where a scene's files come from. `rel` is a path relative to the scene (or, for tiles fetched
 /// from an `http(s)` template, the tile's URL).
-pub trait SceneFiles {
+pub trait SceneFiles: Send + Sync {
     fn read(&self, rel: &str) -> Result<Vec<u8>, String>;
 }
 
@@ -36,10 +36,11 @@ pub struct Folder(pub std::path::PathBuf);
 #[cfg(not(target_arch = "wasm32"))]
 impl SceneFiles for Folder {
     fn read(&self, rel: &str) -> Result<Vec<u8>, String> {
+        if rel.starts_with("http://") || rel.starts_with("https://") {
+            return http_get(rel, MAX_FILE_BYTES);
+        }
         if rel.contains("://") {
-            return Err(format!(
-                "{rel}: the command line reads tiles from a folder; fetch http(s) tiles in the web app"
-            ));
+            return Err(format!("{rel}: only http(s) URLs are fetched"));
         }
         let path = self.0.join(rel);
         let real = std::fs::canonicalize(&path).map_err(|e| match e.kind() {
@@ -58,6 +59,32 @@ impl SceneFiles for Folder {
         }
         read_regular(&real, MAX_FILE_BYTES).map_err(|e| format!("{rel:?}: {e}"))
     }
+}
+
+/// GETs `url` (a tile, a WMS GetMap) natively: 10 s to connect, 60 s in all, at most `limit`
+/// bytes; an answer other than 2xx is an error naming its status.
+#[cfg(not(target_arch = "wasm32"))]
+pub fn http_get(url: &str, limit: u64) -> Result<Vec<u8>, String> {
+    use std::io::Read;
+    use std::time::Duration;
+    let agent = ureq::builder()
+        .timeout_connect(Duration::from_secs(10))
+        .timeout(Duration::from_secs(60))
+        .redirects(3)
+        .build();
+    let r = agent.get(url).call().map_err(|e| match e {
+        ureq::Error::Status(code, r) => format!("HTTP {code} {}", r.status_text()),
+        ureq::Error::Transport(t) => t.to_string(),
+    })?;
+    let mut bytes = Vec::new();
+    r.into_reader()
+        .take(limit + 1)
+        .read_to_end(&mut bytes)
+        .map_err(|e| format!("{url}: {e}"))?;
+    if bytes.len() as u64 > limit {
+        return Err(format!("{url}: the answer is over {limit} bytes"));
+    }
+    Ok(bytes)
 }
 
 /// Reads a regular file of at most `limit` bytes: a FIFO, a device (`/dev/zero`) or a folder is

@@ -10,6 +10,7 @@ pub mod exif;
 mod files;
 pub mod geotiff;
 pub mod srt;
+pub mod wms;
 pub mod xyz;
 
 use crate::format::{FormatErrors, parse_json};
@@ -100,6 +101,43 @@ pub struct GeotiffSource {
     pub meters_per_pixel: Option<f64>,
 }
 
+/// An OGC WMS endpoint asked for each candidate (scene/wms.rs): squares of `crop_px` at
+/// `meters_per_pixel` every `stride_px` over `bbox`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WmsSource {
+    /// The endpoint (`https://…/wms`, with any query parameters of its own).
+    pub url: String,
+    /// `LAYERS`, comma-separated.
+    pub layers: String,
+    #[serde(default)]
+    pub styles: String,
+    /// EPSG:3857, EPSG:4326 or CRS:84.
+    #[serde(default = "WmsSource::default_crs")]
+    pub crs: String,
+    #[serde(default = "WmsSource::default_format")]
+    pub format: String,
+    /// "1.3.0" or "1.1.1".
+    #[serde(default = "WmsSource::default_version")]
+    pub version: String,
+    pub bbox: BBox,
+    pub crop_px: u32,
+    pub stride_px: u32,
+    pub meters_per_pixel: f64,
+}
+
+impl WmsSource {
+    fn default_crs() -> String {
+        "EPSG:3857".into()
+    }
+    fn default_format() -> String {
+        "image/png".into()
+    }
+    fn default_version() -> String {
+        "1.3.0".into()
+    }
+}
+
 /// The satellite gallery to search.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 #[serde(tag = "kind", rename_all = "lowercase")]
@@ -107,6 +145,7 @@ pub enum Gallery {
     Tiles { tiles: Vec<Tile> },
     Xyz(XyzSource),
     Geotiff(GeotiffSource),
+    Wms(WmsSource),
 }
 
 /// By hand rather than derived: serde's internally tagged enums buffer their content and lose
@@ -139,8 +178,9 @@ impl<'de> Deserialize<'de> for Gallery {
             }),
             Some("xyz") => Ok(Gallery::Xyz(inner(map.into())?)),
             Some("geotiff") => Ok(Gallery::Geotiff(inner(map.into())?)),
+            Some("wms") => Ok(Gallery::Wms(inner(map.into())?)),
             _ => Err(D::Error::custom(format!(
-                "kind: {} is not \"tiles\", \"xyz\" or \"geotiff\"",
+                "kind: {} is not \"tiles\", \"xyz\", \"geotiff\" or \"wms\"",
                 kind.map_or("missing".into(), |k| k.to_string())
             ))),
         }
@@ -236,6 +276,10 @@ impl Scene {
                 })
                 .collect(),
             Gallery::Xyz(src) => xyz::candidates(src).unwrap_or_else(|e| {
+                p.add("gallery", e.to_string());
+                Vec::new()
+            }),
+            Gallery::Wms(src) => wms::candidates(src).unwrap_or_else(|e| {
                 p.add("gallery", e.to_string());
                 Vec::new()
             }),

@@ -28,6 +28,11 @@ pub fn xyz_tiles(scene_json: &str) -> Result<JsValue, JsValue> {
     let out: Vec<serde_json::Value> = match &s.gallery {
         SceneGallery::Tiles { .. } => Vec::new(),
         SceneGallery::Geotiff(src) => vec![serde_json::json!({"url": src.url})],
+        SceneGallery::Wms(src) => scene::wms::candidates(src)
+            .map_err(|e| js_err(format!("gallery.{e}")))?
+            .iter()
+            .map(|fp| serde_json::json!({"url": scene::wms::getmap_url(src, fp)}))
+            .collect(),
         SceneGallery::Xyz(src) => xyz::tiles(src)
             .map_err(|e| js_err(format!("gallery.{e}")))?
             .into_iter()

@@ -102,6 +102,19 @@ pub fn candidates(src: &GeotiffSource, o: &Ortho) -> Result<Vec<Footprint>, Sour
             format!("does not overlap the orthophoto, which covers {e:?}"),
         ));
     }
+    local_grid(&area, src.crop_px, src.stride_px, mpp, 'g')
+}
+
+/// Squares of `crop_px` at `mpp` every `stride_px` on a local east/north grid over `area`
+/// (WGS 84), from its north-west corner; ids `{prefix}{column}_{row}`. Shared by the `geotiff`
+/// and `wms` galleries.
+pub fn local_grid(
+    area: &BBox,
+    crop_px: u32,
+    stride_px: u32,
+    mpp: f64,
+    prefix: char,
+) -> Result<Vec<Footprint>, SourceError> {
     let origin = LatLon::new(
         (area.south + area.north) / 2.0,
         (area.west + area.east) / 2.0,
@@ -109,13 +122,12 @@ pub fn candidates(src: &GeotiffSource, o: &Ortho) -> Result<Vec<Footprint>, Sour
     let at = |lat: f64, lon: f64| geo::east_north(origin, LatLon::new(lat, lon));
     let width_m = at(origin.lat, area.east).0 - at(origin.lat, area.west).0;
     let height_m = at(area.north, origin.lon).1 - at(area.south, origin.lon).1;
-    let (side, step) = (f64::from(src.crop_px) * mpp, f64::from(src.stride_px) * mpp);
+    let (side, step) = (f64::from(crop_px) * mpp, f64::from(stride_px) * mpp);
     if width_m < side || height_m < side {
         return Err(err(
             "crop_px",
             format!(
-                "{} px at {mpp:.3} m is {side:.0} m, more than the {width_m:.0}×{height_m:.0} m area",
-                src.crop_px
+                "{crop_px} px at {mpp:.3} m is {side:.0} m, more than the {width_m:.0}×{height_m:.0} m area"
             ),
         ));
     }
@@ -133,11 +145,11 @@ pub fn candidates(src: &GeotiffSource, o: &Ortho) -> Result<Vec<Footprint>, Sour
             let east = -width_m / 2.0 + side / 2.0 + col as f64 * step;
             let north = height_m / 2.0 - side / 2.0 - row as f64 * step;
             out.push(Footprint {
-                id: format!("g{col}_{row}"),
+                id: format!("{prefix}{col}_{row}"),
                 center: geo::from_east_north(origin, east, north),
                 meters_per_pixel: mpp,
-                width_px: src.crop_px,
-                height_px: src.crop_px,
+                width_px: crop_px,
+                height_px: crop_px,
             });
         }
     }

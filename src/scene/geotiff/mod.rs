@@ -19,7 +19,7 @@ use tiff::tags::Tag;
 mod cut;
 mod tags;
 mod write;
-pub use cut::{MIN_VALID, candidates, check, cut, extent};
+pub use cut::{MIN_VALID, candidates, check, cut, extent, local_grid};
 use tags::{
     Header, Tags, check_chunks, check_header, read_georef, read_layout, tiff_error, ycbcr_to_rgb,
 };
