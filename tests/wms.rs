@@ -216,7 +216,9 @@ fn a_flyover_is_placed_on_a_wms_gallery_and_each_axis_order_asks_for_the_same_gr
             .sum::<f64>()
             / own.as_raw().len() as f64;
         println!("{crs} {version}: mean |difference| {diff:.2} grey levels");
-        assert!(diff < 6.0, "{crs} {version}: {diff}");
+        // The server reads the same ground back from each BBOX: the same pixels (a wrong axis
+        // order asks for another place, tens of grey levels off).
+        assert!(diff < 1.0, "{crs} {version}: {diff}");
     }
     let s = wms_scene(
         dir.path(),
@@ -258,7 +260,7 @@ fn a_wms_exception_or_a_wrong_size_is_named() {
         &ortho,
         serde_json::json!({"url": endpoint, "layers": "nope"}),
     );
-    let e = uavloc::gallery::load(&s).unwrap_err();
+    let e = uavloc::gallery::load(&s).err().unwrap();
     assert!(
         e.starts_with("gallery: none of the ")
             && e.contains("the WMS answered an XML exception: Layer 'nope' not found"),
@@ -270,9 +272,9 @@ fn a_wms_exception_or_a_wrong_size_is_named() {
         &ortho,
         serde_json::json!({"url": endpoint, "layers": "small"}),
     );
-    let e = uavloc::gallery::load(&s).unwrap_err();
+    let e = uavloc::gallery::load(&s).err().unwrap();
     assert!(
-        e.contains("pixels for a 512×512 GetMap") || e.contains("pixels for a"),
+        e.contains("the WMS answered ") && e.contains(" pixels for a "),
         "{e}"
     );
     // Nothing listening: the transport error names the URL.
@@ -282,6 +284,6 @@ fn a_wms_exception_or_a_wrong_size_is_named() {
         &ortho,
         serde_json::json!({"url": "http://127.0.0.1:9/wms"}),
     );
-    let e = uavloc::gallery::load(&s).unwrap_err();
+    let e = uavloc::gallery::load(&s).err().unwrap();
     assert!(e.contains("127.0.0.1:9"), "{e}");
 }

@@ -320,7 +320,7 @@ fn row(id: String, a: &Result<WindowRun, String>) -> Value {
 
 /// The figures of a set of windows: the median and largest of their medians, and their largest.
 fn spread(runs: &[(f64, f64)]) -> Value {
-    let mut medians: Vec<f64> = runs.iter().map(|r| r.0).collect();
+    let medians: Vec<f64> = runs.iter().map(|r| r.0).collect();
     let most = |v: &[f64]| v.iter().fold(0.0f64, |m, &x| m.max(x));
     let max: Vec<f64> = runs.iter().map(|r| r.1).collect();
     json!({"median_of_medians": crate::metrics::median(&mut medians.clone()), "largest_median": most(&medians), "largest": most(&max), "count": runs.len()})

@@ -166,8 +166,12 @@ pub fn answer(bytes: &[u8], fp: &Footprint) -> Result<RgbImage, String> {
 
 /// The text of a `ServiceException` (or the document's start).
 fn exception_text(xml: &str) -> String {
-    let inner = xml
-        .find("<ServiceException")
+    // The element itself, not its <ServiceExceptionReport> parent.
+    let open = xml
+        .match_indices("<ServiceException")
+        .map(|(a, _)| a)
+        .find(|&a| matches!(xml.as_bytes().get(a + 17), Some(b' ' | b'>')));
+    let inner = open
         .and_then(|a| {
             let start = a + xml[a..].find('>')? + 1;
             let end = start + xml[start..].find("</ServiceException")?;
@@ -211,17 +215,17 @@ mod tests {
             width_px: 256,
             height_px: 256,
         };
-        // 64 m each way: 0.000576° of latitude, 0.000853° of longitude at 47.375° N.
+        // 64 m each way: 0.000576° of latitude, 0.000847° of longitude at 47.375° N (WGS 84).
         let b = request_bbox(&source("EPSG:4326", "1.3.0"), &fp);
         assert!((b[0] - (47.375 - 0.000_576)).abs() < 2e-6, "{b:?}");
-        assert!((b[1] - (8.545 - 0.000_853)).abs() < 2e-6, "{b:?}");
+        assert!((b[1] - (8.545 - 0.000_847)).abs() < 2e-6, "{b:?}");
         let b11 = request_bbox(&source("EPSG:4326", "1.1.1"), &fp);
         assert_eq!([b11[1], b11[0], b11[3], b11[2]], b);
         let b84 = request_bbox(&source("CRS:84", "1.3.0"), &fp);
         assert_eq!(b84, b11);
-        // Mercator: 64 m / cos(47.375°) = 94.4 m each way around x = 951 225 m.
+        // Mercator: 64 m / cos(47.375°) = 94.51 m each way around x = 951 225 m.
         let m = request_bbox(&source("EPSG:3857", "1.3.0"), &fp);
-        assert!(((m[2] - m[0]) / 2.0 - 94.44).abs() < 0.05, "{m:?}");
+        assert!(((m[2] - m[0]) / 2.0 - 94.51).abs() < 0.02, "{m:?}");
         assert!(((m[0] + m[2]) / 2.0 - 951_225.6).abs() < 1.0, "{m:?}");
         let url = getmap_url(&source("EPSG:4326", "1.3.0"), &fp);
         assert!(url.starts_with("https://example.org/wms?map=ortho&SERVICE=WMS&VERSION=1.3.0&REQUEST=GetMap&LAYERS=ortho%2Croads&STYLES=&CRS=EPSG%3A4326&BBOX=47.37"), "{url}");
@@ -250,7 +254,8 @@ mod tests {
                 .contains("not an http(s):// WMS endpoint")
         );
         s.url = "https://example.org/wms".into();
-        assert_eq!(candidates(&s).unwrap().len(), 5 * 8);
+        // 753 × 1 112 m: 10 × 16 squares of 128 m every 64 m.
+        assert_eq!(candidates(&s).unwrap().len(), 10 * 16);
         let fp = &candidates(&s).unwrap()[0];
         let xml = br#"<?xml version="1.0"?><ServiceExceptionReport version="1.3.0"><ServiceException code="LayerNotDefined">Layer 'ortho' not found</ServiceException></ServiceExceptionReport>"#;
         assert_eq!(
