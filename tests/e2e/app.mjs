@@ -276,10 +276,16 @@ async function photoMetadata(page) {
   const dir = join(import.meta.dirname, "../data/exif");
   const srt = join(tmpdir(), "DJI_0001.SRT");
   writeFileSync(srt, "1\n00:00:00,000 --> 00:00:01,000\n[latitude: 30.17] [longitude: -98.09]\n");
+  // The clip takes the satellite form's gallery, which needs a search area (the page was reloaded).
+  for (const [id, v] of [["bb-w", "-98.091"], ["bb-s", "30.169"], ["bb-e", "-98.087"], ["bb-n", "30.173"]]) {
+    await page.fill(`#${id}`, v);
+  }
   await page.$eval("#messages", (e) => e.replaceChildren());
   await page.setInputFiles("#files", [join(dir, "IMG_9360.jpg"), join(dir, "IMG_9361.jpg"), srt]);
-  await page.waitForFunction(() => /drone's GNSS/.test(document.getElementById("clip-info").textContent), null, { timeout: 30000 });
+  const loaded = await page.waitForFunction(() => /drone's GNSS/.test(document.getElementById("clip-info").textContent), null, { timeout: 30000 })
+    .then(() => true, () => false);
   const notes = await page.$$eval("#messages li", (l) => l.map((e) => e.textContent));
+  if (!loaded) return fail(`the photos did not load with their GNSS: ${notes.join(" | ")}`);
   console.log(`e2e: photos' EXIF: ${notes.join(" | ")}`);
   if (!notes.some((n) => /^field of view 69\.\d° \(EXIF: focal 4\.50 mm on a 6\.\d\d mm-wide sensor\)$/.test(n))) fail(`no field of view from the EXIF: ${notes.join(" | ")}`);
   if (!notes.some((n) => n.includes("the drone's GNSS from the photos' EXIF GPS"))) fail(`no GNSS from the EXIF: ${notes.join(" | ")}`);
