@@ -331,8 +331,13 @@ pub fn colmap_fixture() -> std::path::PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/caliterra/colmap_centres.json")
 }
 
-/// The caliterra rows: every photo, then every `window` consecutive photos.
-pub fn caliterra(dir: &Path, window: usize) -> Result<(Value, Vec<Value>), String> {
+/// The caliterra rows: every photo, then every `window` consecutive photos (the first `limit`
+/// windows when given).
+pub fn caliterra(
+    dir: &Path,
+    window: usize,
+    limit: Option<usize>,
+) -> Result<(Value, Vec<Value>), String> {
     let photos = photos(dir)?;
     let n = photos.clip.frames.len();
     println!(
@@ -364,7 +369,10 @@ pub fn caliterra(dir: &Path, window: usize) -> Result<(Value, Vec<Value>), Strin
     let mut rows = vec![row(format!("all {n}"), &all)];
     println!("  {}", rows[0]);
     let mut windows = Vec::new();
-    for s in 0..=n.saturating_sub(window) {
+    let last = n
+        .saturating_sub(window)
+        .min(limit.map_or(usize::MAX, |l| l.max(1) - 1));
+    for s in 0..=last {
         let r = reconstruct_window(&photos, s..s + window, reference);
         let v = row(
             format!(

@@ -32,7 +32,7 @@ pub(super) struct Args {
     /// BEV refinement iterations (0–3) of the method (the ablation varies them itself).
     #[arg(long, default_value_t = LocalizeOptions::default().refine)]
     refine: usize,
-    /// Only the first N scenes of the suite.
+    /// Only the first N scenes of the suite (the real suite: its first N windows).
     #[arg(long)]
     limit: Option<usize>,
     /// The appearance suite's seeds: all, tuning (1–12) or test (13–24).
@@ -110,7 +110,7 @@ pub(super) fn run(a: Args) -> Result<()> {
         }
         Suite::GallerySize => gallery_size(&cache, refine)?,
         Suite::University1652 | Suite::Sues200 => datasets(suite, data, height, clip)?,
-        Suite::Real => real(data, clip)?,
+        Suite::Real => real(data, clip, limit)?,
     };
     std::fs::create_dir_all(&out).with_context(|| out.display().to_string())?;
     let report = serde_json::json!({
@@ -204,7 +204,7 @@ fn gallery_size(cache: &std::path::Path, refine: usize) -> Result<SuiteOutput> {
 
 /// The caliterra photos (`data`, else the shared folder's `data/caliterra/images`) against
 /// their GPS.
-fn real(data: Option<PathBuf>, window: usize) -> Result<SuiteOutput> {
+fn real(data: Option<PathBuf>, window: usize, limit: Option<usize>) -> Result<SuiteOutput> {
     let dir = match data {
         Some(d) => d,
         None => crate::bench::real::shared_caliterra().ok_or_else(|| {
@@ -215,7 +215,7 @@ fn real(data: Option<PathBuf>, window: usize) -> Result<SuiteOutput> {
         bail!("--clip {window}: a window of at least 3 photos is needed to align to GPS");
     }
     let (metrics, scenes) =
-        crate::bench::real::caliterra(&dir, window).map_err(anyhow::Error::msg)?;
+        crate::bench::real::caliterra(&dir, window, limit).map_err(anyhow::Error::msg)?;
     Ok(SuiteOutput {
         metrics,
         scenes,
