@@ -26,6 +26,11 @@ fn a_real_window_of_photos_follows_its_gps() {
     // of the RANSAC draws, and fail on a reconstruction that bends or a wrong field of view.
     assert!(g.horizontal_median_m < 6.0, "{g:?}");
     assert!(g.horizontal_max_m < 12.0, "{g:?}");
+    // Against COLMAP 3.8's centres (tests/data/caliterra) the bench measured 0.16 m median and
+    // 0.52 m at most here: the GPS figures above are mostly the GPS's own error (it is 12.6 m
+    // from COLMAP's track over the flight, median).
+    let (median, max) = w.colmap_m.expect("aligned to COLMAP");
+    assert!(median < 0.5 && max < 1.5, "{w:?}");
     // The drone climbs over these 16 photos: 29.7 m by their GPS altitude (317.3 to 347.0 m),
     // 23.0 m by the reconstruction measured (GPS altitude is the noisier).
     let climb = g.height_m.1 - g.height_m.0;
