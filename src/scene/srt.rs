@@ -284,28 +284,21 @@ mod tests {
     fn reads_the_three_families() {
         let log = FlightLog::parse(MINI.as_bytes(), "DJI_0001.SRT").unwrap();
         assert_eq!(log.records.len(), 2);
-        let f = log.records[0].fix.clone().unwrap();
-        assert_eq!((f.lat, f.lon, f.alt_m), (47.37, 8.54, Some(120.0)));
+        // The first block's position of a log.
+        let first = |text: &str| {
+            let f = FlightLog::parse(text.as_bytes(), "x.SRT").unwrap().records[0]
+                .fix
+                .clone()
+                .unwrap();
+            (f.lat, f.lon, f.alt_m)
+        };
+        assert_eq!(first(MINI), (47.37, 8.54, Some(120.0)));
         let mavic2 = "1\r\n00:00:01,000 --> 00:00:02,000\r\n[latitude : 22.5] [longtitude : 113.9] [altitude: 98.5]\r\n";
-        let f = FlightLog::parse(mavic2.as_bytes(), "m2.SRT")
-            .unwrap()
-            .records[0]
-            .fix
-            .clone()
-            .unwrap();
-        assert_eq!((f.lat, f.lon, f.alt_m), (22.5, 113.9, Some(98.5)));
+        assert_eq!(first(mavic2), (22.5, 113.9, Some(98.5)));
         let p4 = "1\n00:00:00,000 --> 00:00:01,000\nHOME(8.5,47.3) 2017.08.05 14:11:51\nGPS(8.5432,47.3684,19) BAROMETER:64.3\nISO:100 Shutter:60 EV:0 Fnum:2.2\n";
-        let f = FlightLog::parse(p4.as_bytes(), "p4.SRT").unwrap().records[0]
-            .fix
-            .clone()
-            .unwrap();
-        assert_eq!((f.lat, f.lon, f.alt_m), (47.3684, 8.5432, Some(64.3)));
+        assert_eq!(first(p4), (47.3684, 8.5432, Some(64.3)));
         let pro = "1\n00:00:00,000 --> 00:00:00,033\nF/3.5, SS 1000, ISO 100, EV 0, GPS (8.1234, 47.1234, 19), D 12.3m, H 45.6m, HS 0.0m/s\n";
-        let f = FlightLog::parse(pro.as_bytes(), "pro.SRT").unwrap().records[0]
-            .fix
-            .clone()
-            .unwrap();
-        assert_eq!((f.lat, f.lon, f.alt_m), (47.1234, 8.1234, Some(45.6)));
+        assert_eq!(first(pro), (47.1234, 8.1234, Some(45.6)));
     }
 
     #[test]
