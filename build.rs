@@ -6,8 +6,8 @@
 //!
 //! It also copies the XFeat and LighterGlue weights (`xfeat.pt`, `xfeat-lighterglue.pt` in
 //! `${UAVLOC_MODELS:-~/.cache/uavloc/models}/xfeat/`, installed by scripts/models.sh) to
-//! `$OUT_DIR` for tests/web_xfeat.rs, or writes empty files there when they are not installed
-//! (that test then skips).
+//! `$OUT_DIR` for tests/web_xfeat.rs and tests/web_lighterglue.rs, or writes empty files there
+//! when they are not installed (those tests then skip).
 
 use std::path::PathBuf;
 

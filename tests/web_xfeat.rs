@@ -1,8 +1,8 @@
 //! Browser test of XFeat on WebGPU (wasm-pack test --headless --chrome --release): the burn
 //! port on burn's wgpu backend reproduces the official PyTorch outputs of
 //! `tests/data/xfeat/reference.safetensors` (dense maps within 1e-3 of their largest value,
-//! keypoint sets, scores and descriptors), through the asynchronous read; and LighterGlue
-//! gives the reference's match sets (with point pruning, the default) from its keypoints.
+//! keypoint sets, scores and descriptors), through the asynchronous read. LighterGlue's browser
+//! test is tests/web_lighterglue.rs (its own file: each file has the runner's whole timeout).
 //!
 //! The weights are not in the repository: build.rs copies them (scripts/models.sh installs them)
 //! to `$OUT_DIR/xfeat.pt`, or leaves an empty file there, and the test then logs a skip line.
@@ -10,11 +10,10 @@
 
 mod xfeat_fixture;
 use std::collections::HashMap;
-use xfeat_fixture::{case, expected, f32s};
+use xfeat_fixture::{case, f32s};
 
 use burn::tensor::{Device, Tensor, TensorData};
 use safetensors::SafeTensors;
-use uavloc::xfeat::lighterglue::{LighterGlue, Options};
 use uavloc::xfeat::{DIM, DetectOptions, XFeat};
 use wasm_bindgen_test::*;
 
@@ -24,7 +23,6 @@ use web_common::{log, webgpu};
 wasm_bindgen_test_configure!(run_in_dedicated_worker);
 
 const WEIGHTS: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/xfeat.pt"));
-const LIGHTERGLUE: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/xfeat-lighterglue.pt"));
 const REFERENCE: &[u8] = include_bytes!("data/xfeat/reference.safetensors");
 
 /// Dense maps: max abs error relative to the reference's largest absolute value (at least 1).
@@ -149,60 +147,6 @@ async fn webgpu_xfeat_reproduces_the_reference() {
             || desc_err > SPARSE_TOL
         {
             over.push(case.to_string());
-        }
-    }
-    assert!(over.is_empty(), "differ from the reference: {over:?}");
-}
-
-#[wasm_bindgen_test]
-async fn webgpu_lighterglue_reproduces_the_reference_matches() {
-    if LIGHTERGLUE.is_empty() {
-        log(
-            "skip webgpu_lighterglue_reproduces_the_reference_matches: no LighterGlue weights at build time (bash scripts/models.sh, then rebuild)",
-        );
-        return;
-    }
-    let device = webgpu().await;
-    let st = SafeTensors::deserialize(REFERENCE).expect("fixture");
-    let lg = LighterGlue::from_bytes(LIGHTERGLUE, &device).expect("weights");
-    let mut over = Vec::new();
-    // The pruned path only (the default; with pruning off the 4 pairs take 8–9 min on
-    // SwiftShader, and all 4 matched exactly when run)
-    for (prune, suffix) in [(true, "")] {
-        let lg = lg.clone().with_options(Options {
-            prune,
-            ..Options::default()
-        });
-        for (pair, a, b) in [
-            ("pair0", "cal_a_l", "cal_b_l"),
-            ("pair1", "cal_a_l", "cal_a_rot"),
-        ] {
-            let (ca, cb) = (case(&st, a), case(&st, b));
-            let t = web_time::Instant::now();
-            let m = lg
-                .match_async(&ca.kpts, &ca.desc, ca.size, &cb.kpts, &cb.desc, cb.size)
-                .await
-                .expect("match");
-            let ms = t.elapsed().as_secs_f64() * 1e3;
-            let key = format!("{pair}{suffix}");
-            let want = expected(&st, &key);
-            let mut same = 0;
-            let mut worst = 0f32;
-            for (p, s) in m.pairs.iter().zip(&m.scores) {
-                if let Some(w) = want.get(&(p[0], p[1])) {
-                    same += 1;
-                    worst = worst.max((w - s).abs());
-                }
-            }
-            log(&format!(
-                "{key:<14} reference {} matches, WebGPU {}, common {same}, max|score err| \
-                 {worst:.2e}, {ms:.0} ms",
-                want.len(),
-                m.pairs.len()
-            ));
-            if same != want.len() || same != m.pairs.len() || worst > SPARSE_TOL {
-                over.push(key);
-            }
         }
     }
     assert!(over.is_empty(), "differ from the reference: {over:?}");
