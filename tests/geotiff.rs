@@ -431,11 +431,8 @@ fn candidates_cover_the_orthophoto_and_bad_sources_are_named() {
         url: "https://example.org/ortho.tif".into(),
         ..src.clone()
     };
-    let err = geotiff::candidates(&remote, &o).unwrap_err().to_string();
-    assert!(
-        err.starts_with("url:") && err.contains("range requests"),
-        "{err}"
-    );
+    // An http(s) orthophoto is read by range requests (tests/cog.rs): its URL is no error.
+    assert_eq!(geotiff::check(&remote), Ok(()));
     let big = GeotiffSource {
         crop_px: 256,
         stride_px: 128,

@@ -562,7 +562,11 @@ fn bad_orthophotos_are_named() {
     expect(&e, &["gallery", "crop_px", "4096"]);
     let remote = |v: &mut Value| {
         gallery(v);
-        v["gallery"]["url"] = json!("https://example.org/ortho.tif");
+        v["gallery"]["url"] = json!("http://127.0.0.1:9/ortho.tif");
     };
-    expect(&load_err(remote), &["gallery.url", "range requests"]);
+    // Nothing listens on port 9 (discard): the orthophoto's URL and the failure are named.
+    expect(
+        &load_err(remote),
+        &["gallery.url", "http://127.0.0.1:9/ortho.tif"],
+    );
 }

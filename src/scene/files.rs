@@ -61,18 +61,27 @@ impl SceneFiles for Folder {
     }
 }
 
+/// The largest file read by range requests (only the parts a window needs are fetched).
+#[cfg(not(target_arch = "wasm32"))]
+const MAX_REMOTE_BYTES: u64 = 64 << 30;
+
+/// The native http(s) client: 10 s to connect, 60 s a request, 3 redirects.
+#[cfg(not(target_arch = "wasm32"))]
+fn agent() -> ureq::Agent {
+    use std::time::Duration;
+    ureq::builder()
+        .timeout_connect(Duration::from_secs(10))
+        .timeout(Duration::from_secs(60))
+        .redirects(3)
+        .build()
+}
+
 /// GETs `url` (a tile, a WMS GetMap) natively: 10 s to connect, 60 s in all, at most `limit`
 /// bytes; an answer other than 2xx is an error naming its status.
 #[cfg(not(target_arch = "wasm32"))]
 pub fn http_get(url: &str, limit: u64) -> Result<Vec<u8>, String> {
     use std::io::Read;
-    use std::time::Duration;
-    let agent = ureq::builder()
-        .timeout_connect(Duration::from_secs(10))
-        .timeout(Duration::from_secs(60))
-        .redirects(3)
-        .build();
-    let r = agent.get(url).call().map_err(|e| match e {
+    let r = agent().get(url).call().map_err(|e| match e {
         ureq::Error::Status(code, r) => format!("HTTP {code} {}", r.status_text()),
         ureq::Error::Transport(t) => t.to_string(),
     })?;
@@ -85,6 +94,91 @@ pub fn http_get(url: &str, limit: u64) -> Result<Vec<u8>, String> {
         return Err(format!("{url}: the answer is over {limit} bytes"));
     }
     Ok(bytes)
+}
+
+/// A file on a web server read by range requests (a Cloud-Optimized GeoTIFF): its size from a
+/// first one-byte request, then `Range: bytes=a-b` for each run of blocks the reader needs. A
+/// server that ignores ranges (answers 200) is refused: the file would be sent whole each time.
+#[cfg(not(target_arch = "wasm32"))]
+pub struct HttpFile {
+    url: String,
+    size: u64,
+    agent: ureq::Agent,
+}
+
+#[cfg(not(target_arch = "wasm32"))]
+impl HttpFile {
+    pub fn open(url: &str) -> Result<HttpFile, String> {
+        let mut f = HttpFile {
+            url: url.into(),
+            size: 0,
+            agent: agent(),
+        };
+        let r = f.range(0, 1)?;
+        let total = r
+            .header("Content-Range")
+            .and_then(|v| v.rsplit('/').next())
+            .and_then(|t| t.trim().parse::<u64>().ok())
+            .ok_or_else(|| {
+                format!("{url}: the answer to a range request has no Content-Range size")
+            })?;
+        if total > MAX_REMOTE_BYTES {
+            return Err(format!(
+                "{url}: {total} bytes is over the {} GiB limit",
+                MAX_REMOTE_BYTES >> 30
+            ));
+        }
+        f.size = total;
+        Ok(f)
+    }
+
+    /// A `206 Partial Content` answer for `start..start + len`.
+    fn range(&self, start: u64, len: u64) -> Result<ureq::Response, String> {
+        let url = &self.url;
+        let r = self
+            .agent
+            .get(url)
+            .set("Range", &format!("bytes={start}-{}", start + len - 1))
+            .call()
+            .map_err(|e| match e {
+                ureq::Error::Status(code, r) => format!("{url}: HTTP {code} {}", r.status_text()),
+                ureq::Error::Transport(t) => format!("{url}: {t}"),
+            })?;
+        if r.status() != 206 {
+            return Err(format!(
+                "{url}: the server answered a range request with HTTP {} instead of 206; \
+                 download the file beside scene.json",
+                r.status()
+            ));
+        }
+        Ok(r)
+    }
+}
+
+#[cfg(not(target_arch = "wasm32"))]
+impl super::geotiff::ByteSource for HttpFile {
+    fn size(&self) -> u64 {
+        self.size
+    }
+
+    fn read_at(&self, start: u64, len: usize) -> Result<Vec<u8>, String> {
+        use std::io::Read;
+        let mut bytes = Vec::with_capacity(len);
+        self.range(start, len as u64)?
+            .into_reader()
+            .take(len as u64 + 1)
+            .read_to_end(&mut bytes)
+            .map_err(|e| format!("{}: {e}", self.url))?;
+        if bytes.len() != len {
+            return Err(format!(
+                "{}: asked for bytes {start}..{}, got {}",
+                self.url,
+                start + len as u64,
+                bytes.len()
+            ));
+        }
+        Ok(bytes)
+    }
 }
 
 /// Reads a regular file of at most `limit` bytes: a FIFO, a device (`/dev/zero`) or a folder is
@@ -303,11 +397,8 @@ pub fn load_from(
         });
     }
     let ortho = match &scene.gallery {
-        super::Gallery::Geotiff(src) => match files.read(&src.url) {
-            Ok(bytes) => super::geotiff::read(&bytes, &src.url)
-                .map_err(|e| p.add("gallery.url", e.to_string()))
-                .ok()
-                .map(std::sync::Arc::new),
+        super::Gallery::Geotiff(src) => match read_ortho(files.as_ref(), src) {
+            Ok(o) => Some(std::sync::Arc::new(o)),
             Err(e) => {
                 p.add("gallery.url", e);
                 None
@@ -337,4 +428,23 @@ pub fn load_from(
         metadata,
         label: label.into(),
     })
+}
+
+/// A `geotiff` gallery's orthophoto over its bbox, at its resolution's overview: natively, an
+/// http(s) URL is read by range requests ([`HttpFile`]); otherwise the file is read whole.
+fn read_ortho(
+    files: &dyn SceneFiles,
+    src: &super::GeotiffSource,
+) -> Result<super::geotiff::Ortho, String> {
+    let want = super::geotiff::Want {
+        bbox: src.bbox,
+        mpp: src.meters_per_pixel,
+    };
+    #[cfg(not(target_arch = "wasm32"))]
+    if src.url.starts_with("http://") || src.url.starts_with("https://") {
+        let remote = HttpFile::open(&src.url)?;
+        return super::geotiff::read_from(&remote, &src.url, &want).map_err(|e| e.to_string());
+    }
+    let bytes = files.read(&src.url)?;
+    super::geotiff::read_from(&bytes.as_slice(), &src.url, &want).map_err(|e| e.to_string())
 }

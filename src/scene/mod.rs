@@ -18,7 +18,7 @@ use crate::geo::{BBox, LatLon};
 use serde::{Deserialize, Serialize};
 
 #[cfg(not(target_arch = "wasm32"))]
-pub use files::{Folder, load, read_regular};
+pub use files::{Folder, HttpFile, load, read_regular};
 pub use files::{
     LoadedScene, MAX_FILE_BYTES, MAX_IMAGE_PIXELS, MIN_FRAME_SIDE, Memory, SceneFiles, decode,
     load_from,

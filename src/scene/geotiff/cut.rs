@@ -19,19 +19,9 @@ fn err(field: &str, problem: String) -> SourceError {
     }
 }
 
-/// Checks what needs no file: the path, crop, stride, resolution and bbox.
+/// Checks what needs no file: the path, crop, stride, resolution and bbox. An http(s) URL is
+/// read by range requests natively and fetched whole by the page.
 pub fn check(src: &GeotiffSource) -> Result<(), SourceError> {
-    let remote = src.url.starts_with("http://") || src.url.starts_with("https://");
-    if remote {
-        return Err(err(
-            "url",
-            format!(
-                "{:?}: orthophotos are read from the scene's files; download it beside scene.json \
-                 (range requests to a COG server are not supported yet)",
-                src.url
-            ),
-        ));
-    }
     if src.url.is_empty() {
         return Err(err("url", "is empty".into()));
     }

@@ -2,8 +2,11 @@
 //! JPEG-in-TIFF (YCbCr), in EPSG:4326, EPSG:3857 or a WGS 84 UTM zone, north-up only.
 //!
 //! Decoding is the `tiff` crate's (deflate, LZW, PackBits, JPEG; strips or tiles); the
-//! georeferencing (GeoTIFF 1.0 tags and GeoKeys) is read here. Only the first IFD, the
-//! full-resolution image in a COG, is read; overviews and internal masks are ignored.
+//! georeferencing (GeoTIFF 1.0 tags and GeoKeys) is read here. The bytes come from a
+//! [`ByteSource`] (a file in memory, or a COG over http(s) by range requests): only the search
+//! area's window is decoded (its strips or tiles fetched), from the coarsest overview (a COG's
+//! reduced-resolution IFDs) no coarser than the candidates' resolution ([`Want`]); internal
+//! masks are ignored.
 //!
 //! Pixel coordinates are continuous, as in GDAL: (0, 0) is the top-left corner of pixel (0, 0)
 //! and the centre of pixel (i, j) is (i + 0.5, j + 0.5). Map coordinates are the CRS's x, y:
@@ -11,18 +14,24 @@
 
 use crate::geo::{self, GeoError, LatLon, Utm, UtmZone};
 use std::f64::consts::PI;
-use std::io::{Cursor, ErrorKind};
+use std::io::ErrorKind;
 use tiff::TiffError;
 use tiff::decoder::{ChunkType, Decoder, DecodingResult, Limits};
 use tiff::tags::Tag;
 
 mod cut;
+mod ranged;
 mod tags;
+mod window;
 mod write;
 pub use cut::{MIN_VALID, candidates, check, cut, extent, local_grid};
+pub use ranged::ByteSource;
+use ranged::Ranged;
 use tags::{
     Header, Tags, check_chunks, check_header, read_georef, read_layout, tiff_error, ycbcr_to_rgb,
 };
+pub use window::Want;
+use window::{Level, Win};
 pub use write::write;
 
 /// Largest image read, in pixels (checked from the header, before decoding).
@@ -83,6 +92,11 @@ pub enum GeoTiffError {
     MissingGeoref { file: String, detail: String },
     #[error("{file}: cannot decode: {detail}")]
     Decode { file: String, detail: String },
+    #[error("{file}: the scene's bbox {bbox:?} does not overlap the orthophoto")]
+    OutsideBbox {
+        file: String,
+        bbox: crate::geo::BBox,
+    },
 }
 
 /// The coordinate reference systems read.
@@ -223,24 +237,38 @@ enum Colour {
     Palette(Vec<[u8; 3]>),
 }
 
-/// Decodes a GeoTIFF held in memory; `file` names it in errors.
+/// Decodes all of a GeoTIFF held in memory; `file` names it in errors. See [`read_from`].
+pub fn read(bytes: &[u8], file: &str) -> Result<Ortho, GeoTiffError> {
+    read_from(&bytes, file, &Want::default())
+}
+
+/// Decodes the part of a GeoTIFF that `want` asks for; `file` names it in errors. The
+/// orthophoto returned is that window, georeferenced as such (for EPSG:3857 and EPSG:4326 its
+/// default ground resolution is therefore the one at the window's centre).
 ///
 /// Bands: 1 grey (replicated to RGB) or 8-bit palette (expanded); 3 RGB (or YCbCr); more than 3:
 /// the first three are R, G, B (also for MINISBLACK files, GDAL's layout for uninterpreted
 /// bands) and the first band that is alpha (ExtraSamples 1 or 2, unless GDAL's metadata gives
 /// it another colour interpretation, as GDAL does for a 4th NIR band) masks the image; other
 /// extra bands, such as NIR, are dropped. Associated (premultiplied) alpha is divided out.
-pub fn read(bytes: &[u8], file: &str) -> Result<Ortho, GeoTiffError> {
-    // The size is checked from IFD 0 before the decoder, which reads the chunk tables.
-    let header = checked_header(bytes, file)?;
-    let mut dec =
-        Decoder::new(Cursor::new(bytes)).map_err(|e| tiff_error(e, file, "IFD 0", bytes.len()))?;
+pub fn read_from(src: &dyn ByteSource, file: &str, want: &Want) -> Result<Ortho, GeoTiffError> {
+    let mut r = Ranged::new(src);
+    let len = r.len();
+    // IFD 0's size is checked before the decoder, which reads the chunk tables.
+    let header = check_header(&mut r, file)?;
+    check_size(header.width, header.height, file, want.bbox.is_none())?;
+    let mut dec = Decoder::new(r).map_err(|e| tiff_error(e, file, "IFD 0", len))?;
+    let georef = read_georef(&mut Tags {
+        dec: &mut dec,
+        file,
+        len,
+    })?;
+    let level = window::level(&mut dec, file, header, georef, want)?;
     let mut tags = Tags {
         dec: &mut dec,
         file,
-        len: bytes.len(),
+        len,
     };
-    let georef = read_georef(&mut tags)?;
     let layout = read_layout(&mut tags)?;
     let nodata = tags
         .ascii(Tag::GdalNodata)?
@@ -252,119 +280,88 @@ pub fn read(bytes: &[u8], file: &str) -> Result<Ortho, GeoTiffError> {
         .filter(|v| (0.0..=255.0).contains(v) && v.fract() == 0.0)
         .map(|v| v as u8);
     check_chunks(&mut tags)?;
-    let samples = decode(dec, bytes, file, &header, &layout)?;
+    let win = window::window(&level, want.bbox.as_ref(), file)?;
+    check_size(win.w, win.h, file, true)?;
+    let dec = match layout.as_grey {
+        true => relabelled_grey(dec, file, &level)?,
+        false => dec,
+    };
+    let samples = window::decode(dec, file, &layout, &win)?;
     let (rgb, valid) = colours(&samples, &layout, nodata);
     Ok(Ortho {
-        width: header.width,
-        height: header.height,
+        width: win.w,
+        height: win.h,
         rgb,
         valid,
-        georef,
+        georef: shifted(&level.georef, &win),
     })
 }
 
-/// IFD 0's header, refused when the image is empty or over [`MAX_PIXELS`].
-fn checked_header(bytes: &[u8], file: &str) -> Result<Header, GeoTiffError> {
-    let header = check_header(bytes, file)?;
-    let (width, height) = (header.width, header.height);
+/// The georeferencing of a window of an image.
+fn shifted(g: &Georef, win: &Win) -> Georef {
+    Georef {
+        origin: g.pixel_to_map([f64::from(win.x0), f64::from(win.y0)]),
+        ..*g
+    }
+}
+
+/// Refuses an empty image, and (when `limit`) one over [`MAX_PIXELS`].
+fn check_size(width: u32, height: u32, file: &str, limit: bool) -> Result<(), GeoTiffError> {
     if width == 0 || height == 0 {
         return Err(GeoTiffError::Decode {
             file: file.into(),
             detail: format!("empty image ({width}×{height})"),
         });
     }
-    if u64::from(width) * u64::from(height) > MAX_PIXELS {
+    if limit && u64::from(width) * u64::from(height) > MAX_PIXELS {
         return Err(GeoTiffError::TooLarge {
             file: file.into(),
             width,
             height,
         });
     }
-    Ok(header)
+    Ok(())
 }
 
-/// Every pixel's samples as stored, and how to index them.
+/// A window's samples, pixel-interleaved, and how to index them.
 struct Samples {
     data: Vec<u8>,
     pixels: usize,
     spp: usize,
-    planar: bool,
 }
 
 impl Samples {
     fn at(&self, p: usize, s: usize) -> u8 {
-        if self.planar {
-            self.data[s * self.pixels + p]
-        } else {
-            self.data[p * self.spp + s]
-        }
+        self.data[p * self.spp + s]
     }
 }
 
-/// The image's 8-bit samples, decoded by the `tiff` crate.
-fn decode(
-    dec: Decoder<Cursor<&[u8]>>,
-    bytes: &[u8],
+/// The decoder again, on the same level, with the level's PhotometricInterpretation read as
+/// MINISBLACK: it works around the `tiff` crate (0.11), which cannot decode palette images, and
+/// for RGB with non-alpha extra samples drops them before undoing the horizontal predictor
+/// (garbage). Relabelled, it returns every sample as stored.
+fn relabelled_grey<'a>(
+    mut dec: Decoder<Ranged<'a>>,
     file: &str,
-    header: &Header,
-    layout: &Layout,
-) -> Result<Samples, GeoTiffError> {
-    // Work around the `tiff` crate (0.11): it cannot decode palette images, and for RGB with
-    // non-alpha extra samples it drops them before undoing the horizontal predictor (garbage).
-    // Relabelled MINISBLACK (in a copy), it returns every sample as stored.
-    let patched = match layout.as_grey {
-        true => Some(relabelled_grey(bytes, file, header)?),
-        false => None,
-    };
-    let dec = match &patched {
-        Some(copy) => Decoder::new(Cursor::new(&copy[..]))
-            .map_err(|e| tiff_error(e, file, "IFD 0", bytes.len()))?,
-        None => dec,
-    };
-    let (n, spp) = (header.width as usize * header.height as usize, layout.spp);
-    let mut limits = Limits::default();
-    limits.decoding_buffer_size = limits.decoding_buffer_size.max(n * spp + 1024);
-    let mut dec = dec.with_limits(limits);
-    let mut buf = DecodingResult::U8(Vec::new());
-    dec.read_image_to_buffer(&mut buf)
-        .map_err(|e| tiff_error(e, file, "image data", bytes.len()))?;
-    let DecodingResult::U8(data) = buf else {
-        return Err(GeoTiffError::Decode {
-            file: file.into(),
-            detail: "decoder returned non-8-bit samples".into(),
-        });
-    };
-    if data.len() < n * spp {
-        return Err(GeoTiffError::Truncated {
-            file: file.into(),
-            at: format!("image data: decoded {} of {} bytes", data.len(), n * spp),
-        });
-    }
-    let planar = dec
-        .find_tag_unsigned::<u16>(Tag::PlanarConfiguration)
-        .ok()
-        .flatten()
-        == Some(2);
-    Ok(Samples {
-        data,
-        pixels: n,
-        spp,
-        planar,
-    })
-}
-
-/// A copy of the file with PhotometricInterpretation MINISBLACK.
-fn relabelled_grey(bytes: &[u8], file: &str, header: &Header) -> Result<Vec<u8>, GeoTiffError> {
-    let at = header
+    level: &Level,
+) -> Result<Decoder<Ranged<'a>>, GeoTiffError> {
+    let at = level
+        .header
         .photometric_at
         .ok_or_else(|| GeoTiffError::UnsupportedSampleFormat {
             file: file.into(),
             detail: "palette or RGB+extra bands with a non-SHORT PhotometricInterpretation".into(),
         })?;
-    let mut copy = bytes.to_vec();
-    let one = if bytes[0] == b'I' { [1, 0] } else { [0, 1] };
-    copy[at..at + 2].copy_from_slice(&one);
-    Ok(copy)
+    let le = level.header.le;
+    let mut r = dec.inner().take();
+    let len = r.len();
+    r.patch = Some((at, if le { [1, 0] } else { [0, 1] }));
+    let mut dec = Decoder::new(r).map_err(|e| tiff_error(e, file, "IFD 0", len))?;
+    if level.index > 0 {
+        dec.seek_to_image(level.index)
+            .map_err(|e| tiff_error(e, file, &format!("IFD {}", level.index), len))?;
+    }
+    Ok(dec)
 }
 
 /// Each pixel's RGB and whether it holds data (not `nodata` in every band, alpha not 0), with
@@ -404,24 +401,7 @@ fn colours(s: &Samples, layout: &Layout, nodata: Option<u8>) -> (Vec<u8>, Vec<bo
 /// Mercator, degrees → metres on the ellipsoid for EPSG:4326. NaN if the centre is not a valid
 /// position.
 pub fn native_mpp(o: &Ortho) -> f64 {
-    let g = &o.georef;
-    let centre = g.pixel_to_map([f64::from(o.width) / 2.0, f64::from(o.height) / 2.0]);
-    let Ok(c) = g.to_latlon(centre) else {
-        return f64::NAN;
-    };
-    let (px, py) = (g.pixel[0], g.pixel[1]);
-    match g.crs {
-        Crs::Utm(_) => (px * py).sqrt(),
-        Crs::WebMercator => (px * py).sqrt() * c.lat.to_radians().cos(),
-        Crs::Wgs84 => {
-            let e2 = geo::WGS84_F * (2.0 - geo::WGS84_F);
-            let phi = c.lat.to_radians();
-            let w = 1.0 - e2 * phi.sin().powi(2);
-            let n = geo::WGS84_A / w.sqrt(); // prime vertical radius
-            let m = geo::WGS84_A * (1.0 - e2) / w.powf(1.5); // meridional radius
-            (px.to_radians() * n * phi.cos() * py.to_radians() * m).sqrt()
-        }
-    }
+    window::mpp_at(&o.georef, o.width, o.height, None)
 }
 
 /// Output pixels between two exactly mapped ones in [`resample_north_up`]: the map from the

@@ -13,113 +13,148 @@ pub(super) fn ycbcr_to_rgb(y: u8, cb: u8, cr: u8) -> [u8; 3] {
     ]
 }
 
-/// What [`check_header`] reads from IFD 0 itself.
+/// What [`check_header`] reads from the file's header and an IFD itself.
 pub(super) struct Header {
     pub(super) width: u32,
     pub(super) height: u32,
     /// Byte offset of the in-place PhotometricInterpretation SHORT.
-    pub(super) photometric_at: Option<usize>,
+    pub(super) photometric_at: Option<u64>,
+    /// BigTIFF, little-endian.
+    big: bool,
+    pub(super) le: bool,
 }
 
 /// Checks the signature, that the header and IFD 0's entries lie inside the file, and reads
 /// the image size.
-pub(super) fn check_header(bytes: &[u8], file: &str) -> Result<Header, GeoTiffError> {
-    let truncated = |at: String| GeoTiffError::Truncated {
+pub(super) fn check_header(r: &mut Ranged, file: &str) -> Result<Header, GeoTiffError> {
+    let len = r.len();
+    let failed = |e: String| GeoTiffError::Decode {
         file: file.into(),
-        at,
+        detail: format!("reading the header: {e}"),
     };
+    let head = r
+        .bytes_at(0, len.min(16) as usize)
+        .map_err(failed)?
+        .unwrap_or_default();
     let sigs: [&[u8]; 4] = [b"II*\0", b"MM\0*", b"II+\0", b"MM\0+"];
     let Some(sig) = sigs
         .iter()
-        .find(|s| bytes.starts_with(&s[..bytes.len().min(4)]))
+        .find(|s| head.starts_with(&s[..head.len().min(4)]))
     else {
         return Err(GeoTiffError::NotTiff {
             file: file.into(),
             detail: "no II*/MM* signature".into(),
         });
     };
-    if bytes.is_empty() {
+    if head.is_empty() {
         return Err(GeoTiffError::NotTiff {
             file: file.into(),
             detail: "empty file".into(),
         });
     }
     let big = sig[2] == b'+' || sig[3] == b'+';
-    let need = if big { 16 } else { 8 };
-    if bytes.len() < need {
-        return Err(truncated(format!(
-            "the header ({} of {need} bytes)",
-            bytes.len()
-        )));
-    }
     let le = sig[0] == b'I';
-    let off = if big {
-        let b: [u8; 8] = bytes[8..16].try_into().unwrap();
-        if le {
-            u64::from_le_bytes(b)
-        } else {
-            u64::from_be_bytes(b)
-        }
-    } else {
-        let b: [u8; 4] = bytes[4..8].try_into().unwrap();
-        u64::from(if le {
-            u32::from_le_bytes(b)
-        } else {
-            u32::from_be_bytes(b)
-        })
-    };
-    let uint = |at: u64, n: usize| -> Option<u64> {
-        let b = bytes.get(usize::try_from(at).ok()?..)?.get(..n)?;
-        Some(b.iter().enumerate().fold(0u64, |acc, (i, &v)| {
-            let shift = if le { i } else { n - 1 - i };
-            acc | (u64::from(v) << (8 * shift))
-        }))
-    };
-    let ifd_truncated = || {
-        truncated(format!(
-            "IFD 0 (at byte {off}, the file has {} bytes)",
-            bytes.len()
-        ))
-    };
-    // Entries: tag u16, type u16, count u32|u64, value u32|u64 (SHORT/LONG values in place).
-    let (count_len, entry_len, value_at) = if big { (8, 20, 12) } else { (2, 12, 8) };
-    let n = uint(off, count_len).ok_or_else(ifd_truncated)?;
-    let mut dims = [None, None];
-    let mut photometric_at = None;
-    for i in 0..n {
-        let e = off + count_len as u64 + i * entry_len;
-        let entry = (uint(e, 2), uint(e + 2, 2));
-        let (Some(tag), Some(typ)) = entry else {
-            return Err(ifd_truncated());
-        };
-        if tag == 256 || tag == 257 {
-            let v = match typ {
-                3 => uint(e + value_at, 2),
-                4 => uint(e + value_at, 4),
-                16 => uint(e + value_at, 8),
-                _ => None,
-            };
-            dims[usize::from(tag == 257)] = v.map(|v| v.min(u64::from(u32::MAX)) as u32);
-        }
-        if tag == 262 && typ == 3 {
-            photometric_at = usize::try_from(e + value_at).ok();
-        }
-    }
-    match dims {
-        [Some(width), Some(height)] => Ok(Header {
-            width,
-            height,
-            photometric_at,
-        }),
-        _ => Err(GeoTiffError::Decode {
+    let need = if big { 16 } else { 8 };
+    if head.len() < need {
+        return Err(GeoTiffError::Truncated {
             file: file.into(),
-            detail: "IFD 0 has no ImageWidth/ImageLength".into(),
-        }),
+            at: format!("the header ({} of {need} bytes)", head.len()),
+        });
+    }
+    let off = if big {
+        uint(&head[8..16], le)
+    } else {
+        uint(&head[4..8], le)
+    };
+    let h = Header {
+        width: 0,
+        height: 0,
+        photometric_at: None,
+        big,
+        le,
+    };
+    h.ifd(r, file, off, "IFD 0")
+}
+
+/// An unsigned integer of `b.len()` bytes.
+fn uint(b: &[u8], le: bool) -> u64 {
+    let n = b.len();
+    b.iter().enumerate().fold(0u64, |acc, (i, &v)| {
+        let shift = if le { i } else { n - 1 - i };
+        acc | (u64::from(v) << (8 * shift))
+    })
+}
+
+impl Header {
+    /// The size and PhotometricInterpretation offset of the IFD at byte `off` (`label` names
+    /// it), checking that its entries lie inside the file.
+    pub(super) fn ifd(
+        &self,
+        r: &mut Ranged,
+        file: &str,
+        off: u64,
+        label: &str,
+    ) -> Result<Header, GeoTiffError> {
+        let (big, le, len) = (self.big, self.le, r.len());
+        let truncated = || GeoTiffError::Truncated {
+            file: file.into(),
+            at: format!("{label} (at byte {off}, the file has {len} bytes)"),
+        };
+        let mut get = |at: u64, n: usize| -> Result<u64, GeoTiffError> {
+            match r.bytes_at(at, n) {
+                Ok(Some(b)) => Ok(uint(&b, le)),
+                Ok(None) => Err(truncated()),
+                Err(e) => Err(GeoTiffError::Decode {
+                    file: file.into(),
+                    detail: format!("reading {label}: {e}"),
+                }),
+            }
+        };
+        // Entries: tag u16, type u16, count u32|u64, value u32|u64 (SHORT/LONG values in place).
+        let (count_len, entry_len, value_at) = if big { (8, 20, 12) } else { (2, 12, 8) };
+        let n = get(off, count_len)?;
+        let entries = off.checked_add(count_len as u64);
+        let bytes = entries.and_then(|e| n.checked_mul(entry_len).map(|b| (e, b)));
+        match bytes {
+            Some((e, b)) if e.checked_add(b).is_some_and(|end| end <= len) => {}
+            _ => return Err(truncated()),
+        }
+        let mut dims = [None, None];
+        let mut photometric_at = None;
+        for i in 0..n {
+            let e = off + count_len as u64 + i * entry_len;
+            let (tag, typ) = (get(e, 2)?, get(e + 2, 2)?);
+            if tag == 256 || tag == 257 {
+                let v = match typ {
+                    3 => Some(get(e + value_at, 2)?),
+                    4 => Some(get(e + value_at, 4)?),
+                    16 => Some(get(e + value_at, 8)?),
+                    _ => None,
+                };
+                dims[usize::from(tag == 257)] = v.map(|v| v.min(u64::from(u32::MAX)) as u32);
+            }
+            if tag == 262 && typ == 3 {
+                photometric_at = Some(e + value_at);
+            }
+        }
+        match dims {
+            [Some(width), Some(height)] => Ok(Header {
+                width,
+                height,
+                photometric_at,
+                big,
+                le,
+            }),
+            _ => Err(GeoTiffError::Decode {
+                file: file.into(),
+                detail: format!("{label} has no ImageWidth/ImageLength"),
+            }),
+        }
     }
 }
 
 /// Maps a `tiff` error: end of file → Truncated at `what`, anything else → Decode.
-pub(super) fn tiff_error(e: TiffError, file: &str, what: &str, len: usize) -> GeoTiffError {
+pub(super) fn tiff_error(e: TiffError, file: &str, what: &str, len: u64) -> GeoTiffError {
     match e {
         TiffError::IoError(io) if io.kind() == ErrorKind::UnexpectedEof => {
             GeoTiffError::Truncated {
@@ -136,9 +171,9 @@ pub(super) fn tiff_error(e: TiffError, file: &str, what: &str, len: usize) -> Ge
 
 /// Tag access with errors mapped to [`GeoTiffError`].
 pub(super) struct Tags<'a, 'b> {
-    pub(super) dec: &'a mut Decoder<Cursor<&'b [u8]>>,
+    pub(super) dec: &'a mut Decoder<Ranged<'b>>,
     pub(super) file: &'a str,
-    pub(super) len: usize,
+    pub(super) len: u64,
 }
 
 impl Tags<'_, '_> {
@@ -441,7 +476,7 @@ pub(super) fn check_chunks(t: &mut Tags) -> Result<(), GeoTiffError> {
     let (Some(offs), Some(counts)) = (t.u64s(offsets)?, t.u64s(counts)?) else {
         return Ok(()); // the decoder reports missing tags
     };
-    let len = t.len as u64;
+    let len = t.len;
     for (i, (&o, &c)) in offs.iter().zip(&counts).enumerate() {
         if o.saturating_add(c) > len {
             return Err(GeoTiffError::Truncated {
