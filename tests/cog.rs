@@ -3,6 +3,7 @@
 //! candidates' resolution needs are fetched, the window read is the same pixels and the same
 //! candidates as the whole file read, the overviews agree with GDAL's, and a server that ignores
 //! ranges is refused with a message saying so.
+#![cfg(not(target_arch = "wasm32"))]
 
 use serde_json::Value;
 use std::io::{BufRead, BufReader, Write};

@@ -10,7 +10,7 @@
 
 mod xfeat_fixture;
 use std::collections::HashMap;
-use xfeat_fixture::{case, f32s};
+use xfeat_fixture::f32s;
 
 use burn::tensor::{Device, Tensor, TensorData};
 use safetensors::SafeTensors;
