@@ -4,6 +4,22 @@
 
 use std::path::{Path, PathBuf};
 
+/// `rel` inside the project's shared folder, when it exists there: `$UAVLOC_SHARED`, else
+/// `../shared` beside the crate, else this machine's `/work/shared` (so that a clone elsewhere,
+/// CI's included, still finds it).
+pub fn shared(rel: &str) -> Option<PathBuf> {
+    let roots = [
+        std::env::var_os("UAVLOC_SHARED").map(PathBuf::from),
+        Some(Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared")),
+        Some("/work/shared".into()),
+    ];
+    roots
+        .into_iter()
+        .flatten()
+        .map(|d| d.join(rel))
+        .find(|p| p.exists())
+}
+
 #[derive(Debug, thiserror::Error)]
 pub enum DatasetError {
     #[error("{0}: missing folder (expected the {1} layout)")]

@@ -6,21 +6,13 @@ use burn::tensor::{Device, Tensor};
 use safetensors::{Dtype, SafeTensors, tensor::TensorView};
 use uavloc::vggt::{Vggt, VggtConfig};
 
-/// The fixture folder: `$UAVLOC_SHARED/fixtures/vggt-tiny`, else `../shared` beside the crate,
-/// else this machine's `/work/shared` (a clone elsewhere still finds it).
+/// The fixture folder: `fixtures/vggt-tiny` in the shared folder (`uavloc::datasets::shared`).
 fn fixture() -> std::path::PathBuf {
-    let candidates = [
-        std::env::var_os("UAVLOC_SHARED").map(std::path::PathBuf::from),
-        Some(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared")),
-        Some("/work/shared".into()),
-    ];
-    candidates
-        .into_iter()
-        .flatten()
-        .map(|d| d.join("fixtures/vggt-tiny"))
-        .find(|d| d.join("config.json").is_file())
+    uavloc::datasets::shared("fixtures/vggt-tiny/config.json")
+        .and_then(|p| p.parent().map(std::path::Path::to_path_buf))
         .expect("the vggt-tiny fixture: set UAVLOC_SHARED to the shared folder")
 }
+
 /// Absolute tolerance of depth, points, confidences and cameras (fixture README).
 const ABS_TOL: f32 = 1e-4;
 /// Token tolerance, relative to the tensor's largest absolute value (fixture README).

@@ -16,16 +16,7 @@ use std::path::Path;
 /// The shared folder's caliterra photos: `$UAVLOC_SHARED`, `../shared` beside the crate, or
 /// this machine's `/work/shared`.
 pub fn shared_caliterra() -> Option<std::path::PathBuf> {
-    let candidates = [
-        std::env::var_os("UAVLOC_SHARED").map(std::path::PathBuf::from),
-        Some(Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared")),
-        Some("/work/shared".into()),
-    ];
-    candidates
-        .into_iter()
-        .flatten()
-        .map(|d| d.join("data/caliterra/images"))
-        .find(|d| d.is_dir())
+    crate::datasets::shared("data/caliterra/images").filter(|d| d.is_dir())
 }
 
 /// A folder of photos in name order with each one's EXIF.
