@@ -247,3 +247,44 @@ fn bad_servers_and_areas_are_named() {
     let e = geotiff::read_from(&remote, &url, &far).unwrap_err();
     assert!(matches!(e, GeoTiffError::OutsideBbox { .. }), "{e}");
 }
+
+#[test]
+fn a_scene_with_a_remote_cog_is_checked_through_the_command_line() {
+    let (base, sent) = serve();
+    let full = geotiff::read(&bytes(), FILE).unwrap();
+    let bbox = area(&full, 300.0, 200.0, 700.0, 500.0);
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::create_dir(dir.path().join("frames")).unwrap();
+    let photo = std::fs::read(
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/data/exif/IMG_9360.jpg"),
+    )
+    .unwrap();
+    for k in 0..2 {
+        std::fs::write(dir.path().join(format!("frames/{k}.jpg")), &photo).unwrap();
+    }
+    let scene = serde_json::json!({
+        "format": "uavloc-scene/1", "name": "remote cog",
+        "frames": [{"image": "frames/0.jpg"}, {"image": "frames/1.jpg"}],
+        "gallery": {"kind": "geotiff", "url": format!("{base}/cog.tif"), "crop_px": 64,
+                    "stride_px": 64, "bbox": bbox, "meters_per_pixel": 0.2}
+    });
+    std::fs::write(dir.path().join("scene.json"), scene.to_string()).unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_uavloc"))
+        .args(["check", dir.path().to_str().unwrap()])
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    // 40 m × 30 m at 0.2 m: the 0.2 m overview's window, 200 × 150 pixels and the margin.
+    assert!(stdout.contains("orthophoto read: 20"), "{stdout}");
+    assert!(stdout.contains("at 0.200 m a pixel"), "{stdout}");
+    assert!(stdout.contains("(geotiff)"), "{stdout}");
+    assert!(
+        sent.load(Ordering::SeqCst) < bytes().len() as u64,
+        "fetched the whole file"
+    );
+}

@@ -365,6 +365,14 @@ fn check(scene: &Path) -> Result<()> {
     if let Some((h, why)) = s.hfov() {
         println!("  field of view {h:.2}° ({why})");
     }
+    if let Some(o) = &s.ortho {
+        println!(
+            "  orthophoto read: {}×{} pixels at {:.3} m a pixel (the bbox's window of the level its resolution needs)",
+            o.width,
+            o.height,
+            scene::geotiff::native_mpp(o)
+        );
+    }
     if let Some(g) = &s.scene.gnss {
         let n = g.frames.iter().flatten().count();
         println!(

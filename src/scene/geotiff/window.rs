@@ -59,9 +59,12 @@ pub(super) fn level(
         _ => 1.0,
     };
     let (mut best, mut best_scale, mut i) = (0, 1.0, 0);
+    // A directory that does not parse ends the scan: the levels before it are still usable.
     while factor > 1.0 && dec.more_images() {
         i += 1;
-        dec.next_image().map_err(|e| fail(e, &format!("IFD {i}")))?;
+        if dec.next_image().is_err() {
+            break;
+        }
         let subfile = dec
             .find_tag_unsigned::<u32>(Tag::NewSubfileType)
             .ok()
