@@ -124,30 +124,7 @@ pub(super) fn run(a: Args) -> Result<()> {
     }
     match &run.localization {
         Err(e) => println!("not localized: {e}"),
-        Ok(l) => {
-            println!("  rank tile                 retrieval  peak margin geometric feature  score");
-            for (k, c) in l.candidates.iter().enumerate() {
-                println!(
-                    "  {:>4} {:<20} {:>9.3} {:>5.2} {:>6.2} {:>9.3} {:>7.3} {:>6.3}{}",
-                    k + 1,
-                    run.tiles[c.tile].id,
-                    c.retrieval,
-                    c.alignment.map_or(f32::NAN, |a| a.peak),
-                    c.alignment.map_or(f32::NAN, |a| a.margin),
-                    c.geometric,
-                    c.feature,
-                    c.score,
-                    if l.chosen == Some(k) { "  chosen" } else { "" }
-                );
-            }
-            println!(
-                "  confidence {:.2} (agreement of the other covering tiles: {}; margin {:.2})",
-                l.confidence,
-                l.agreement
-                    .map_or("none cover it".into(), |a| format!("{a:.2}")),
-                l.margin
-            );
-        }
+        Ok(l) => print_candidates(&run, l),
     }
     if let Some(score) = &score {
         let m = metrics::aggregate(std::slice::from_ref(score));
@@ -164,6 +141,32 @@ pub(super) fn run(a: Args) -> Result<()> {
     }
     println!("wrote {}", out.display());
     Ok(())
+}
+
+/// The candidates' table (rank, tile, scores, the chosen one) and the confidence's line.
+fn print_candidates(run: &pipeline::SceneRun, l: &crate::localize::Localization) {
+    println!("  rank tile                 retrieval  peak margin geometric feature  score");
+    for (k, c) in l.candidates.iter().enumerate() {
+        println!(
+            "  {:>4} {:<20} {:>9.3} {:>5.2} {:>6.2} {:>9.3} {:>7.3} {:>6.3}{}",
+            k + 1,
+            run.tiles[c.tile].id,
+            c.retrieval,
+            c.alignment.map_or(f32::NAN, |a| a.peak),
+            c.alignment.map_or(f32::NAN, |a| a.margin),
+            c.geometric,
+            c.feature,
+            c.score,
+            if l.chosen == Some(k) { "  chosen" } else { "" }
+        );
+    }
+    println!(
+        "  confidence {:.2} (agreement of the other covering tiles: {}; margin {:.2})",
+        l.confidence,
+        l.agreement
+            .map_or("none cover it".into(), |a| format!("{a:.2}")),
+        l.margin
+    );
 }
 
 /// The drone's GNSS at each frame's time, from a DJI `.SRT`.
