@@ -36,7 +36,7 @@ pub struct Folder(pub std::path::PathBuf);
 #[cfg(not(target_arch = "wasm32"))]
 impl SceneFiles for Folder {
     fn read(&self, rel: &str) -> Result<Vec<u8>, String> {
-        if rel.starts_with("http://") || rel.starts_with("https://") {
+        if super::is_http(rel) {
             return http_get(rel, MAX_FILE_BYTES);
         }
         if rel.contains("://") {
@@ -441,7 +441,7 @@ fn read_ortho(
         mpp: src.meters_per_pixel,
     };
     #[cfg(not(target_arch = "wasm32"))]
-    if src.url.starts_with("http://") || src.url.starts_with("https://") {
+    if super::is_http(&src.url) {
         let remote = HttpFile::open(&src.url)?;
         return super::geotiff::read_from(&remote, &src.url, &want).map_err(|e| e.to_string());
     }

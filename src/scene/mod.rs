@@ -24,6 +24,11 @@ pub use files::{
     load_from,
 };
 
+/// Whether a scene path is an `http(s)://` URL (fetched) rather than a file of the scene.
+pub fn is_http(url: &str) -> bool {
+    url.starts_with("http://") || url.starts_with("https://")
+}
+
 /// The `format` value of a scene file.
 pub const SCENE_FORMAT: &str = "uavloc-scene/1";
 

@@ -32,8 +32,7 @@ pub fn candidates(src: &WmsSource) -> Result<Vec<Footprint>, SourceError> {
 }
 
 fn check(src: &WmsSource) -> Result<(), SourceError> {
-    let http = src.url.starts_with("http://") || src.url.starts_with("https://");
-    if !http {
+    if !super::is_http(&src.url) {
         return Err(err(
             "url",
             format!("{:?} is not an http(s):// WMS endpoint", src.url),

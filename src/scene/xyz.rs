@@ -143,7 +143,7 @@ pub fn check_template(url: &str) -> Result<(), SourceError> {
             return Err(err("url", format!("{url:?} has no {key}")));
         }
     }
-    let remote = url.starts_with("http://") || url.starts_with("https://");
+    let remote = super::is_http(url);
     let relative =
         !url.contains(':') && !url.starts_with('/') && !url.split('/').any(|c| c == "..");
     if !remote && !relative {
