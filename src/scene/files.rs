@@ -76,15 +76,21 @@ fn agent() -> ureq::Agent {
         .build()
 }
 
+/// A failed request in one line: the status that is not 2xx, or the transport's error.
+#[cfg(not(target_arch = "wasm32"))]
+fn ureq_error(e: ureq::Error) -> String {
+    match e {
+        ureq::Error::Status(code, r) => format!("HTTP {code} {}", r.status_text()),
+        ureq::Error::Transport(t) => t.to_string(),
+    }
+}
+
 /// GETs `url` (a tile, a WMS GetMap) natively: 10 s to connect, 60 s in all, at most `limit`
 /// bytes; an answer other than 2xx is an error naming its status.
 #[cfg(not(target_arch = "wasm32"))]
 pub fn http_get(url: &str, limit: u64) -> Result<Vec<u8>, String> {
     use std::io::Read;
-    let r = agent().get(url).call().map_err(|e| match e {
-        ureq::Error::Status(code, r) => format!("HTTP {code} {}", r.status_text()),
-        ureq::Error::Transport(t) => t.to_string(),
-    })?;
+    let r = agent().get(url).call().map_err(ureq_error)?;
     let mut bytes = Vec::new();
     r.into_reader()
         .take(limit + 1)
@@ -140,10 +146,7 @@ impl HttpFile {
             .get(url)
             .set("Range", &format!("bytes={start}-{}", start + len - 1))
             .call()
-            .map_err(|e| match e {
-                ureq::Error::Status(code, r) => format!("{url}: HTTP {code} {}", r.status_text()),
-                ureq::Error::Transport(t) => format!("{url}: {t}"),
-            })?;
+            .map_err(|e| format!("{url}: {}", ureq_error(e)))?;
         if r.status() != 206 {
             return Err(format!(
                 "{url}: the server answered a range request with HTTP {} instead of 206; \

@@ -50,9 +50,8 @@ pub(super) struct Ranged<'a> {
     pos: u64,
     blocks: HashMap<u64, Vec<u8>>,
     pub(super) patch: Option<(u64, [u8; 2])>,
-    /// Bytes fetched so far, and the requests that fetched them.
-    pub(super) fetched: u64,
-    pub(super) requests: u64,
+    /// Requests made so far (the first one is the head).
+    requests: u64,
 }
 
 impl<'a> Ranged<'a> {
@@ -63,7 +62,6 @@ impl<'a> Ranged<'a> {
             pos: 0,
             blocks: HashMap::new(),
             patch: None,
-            fetched: 0,
             requests: 0,
         }
     }
@@ -80,7 +78,6 @@ impl<'a> Ranged<'a> {
             pos: 0,
             blocks: std::mem::take(&mut self.blocks),
             patch: self.patch,
-            fetched: self.fetched,
             requests: self.requests,
         }
     }
@@ -131,7 +128,6 @@ impl<'a> Ranged<'a> {
                     bytes.len()
                 )));
             }
-            self.fetched += to - from;
             self.requests += 1;
             for (k, chunk) in bytes.chunks(BLOCK as usize).enumerate() {
                 self.blocks.insert(b + k as u64, chunk.to_vec());
@@ -200,6 +196,11 @@ impl Seek for Ranged<'_> {
 mod tests {
     use super::*;
 
+    /// Bytes fetched so far: the cache holds every block fetched.
+    fn held(r: &Ranged) -> u64 {
+        r.blocks.values().map(|b| b.len() as u64).sum()
+    }
+
     /// A source that is not in memory, as a server is.
     struct Remote(Vec<u8>);
 
@@ -220,13 +221,13 @@ mod tests {
         let mut r = Ranged::new(&remote);
         // The first request is the head.
         assert_eq!(r.bytes_at(10, 2).unwrap().unwrap(), data[10..12]);
-        assert_eq!((r.requests, r.fetched), (1, HEAD));
+        assert_eq!((r.requests, held(&r)), (1, HEAD));
         r.seek(SeekFrom::Start(30_000)).unwrap();
         let mut buf = vec![0; 10_000];
         r.read_exact(&mut buf).unwrap();
         assert_eq!(buf, data[30_000..40_000]);
         // Blocks 7..=9 (28 672..40 960) in one request.
-        assert_eq!((r.requests, r.fetched), (2, HEAD + 3 * BLOCK));
+        assert_eq!((r.requests, held(&r)), (2, HEAD + 3 * BLOCK));
         // Held blocks are not fetched again; the gap and the tail are, in one request each.
         assert_eq!(r.bytes_at(20_000, 80_000).unwrap().unwrap(), data[20_000..]);
         assert_eq!(r.requests, 4);
