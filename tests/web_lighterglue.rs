@@ -17,7 +17,7 @@ use uavloc::xfeat::lighterglue::LighterGlue;
 use wasm_bindgen_test::*;
 
 mod web_common;
-use web_common::{log, webgpu};
+use web_common::{log, webgpu, without_weights};
 
 wasm_bindgen_test_configure!(run_in_dedicated_worker);
 
@@ -29,10 +29,8 @@ const SPARSE_TOL: f32 = 1e-3;
 
 #[wasm_bindgen_test]
 async fn webgpu_lighterglue_reproduces_the_reference_matches() {
-    if LIGHTERGLUE.is_empty() {
-        log(
-            "skip webgpu_lighterglue_reproduces_the_reference_matches: no LighterGlue weights at build time (bash scripts/models.sh, then rebuild)",
-        );
+    let test = "webgpu_lighterglue_reproduces_the_reference_matches";
+    if without_weights(LIGHTERGLUE, test, "LighterGlue") {
         return;
     }
     let device = webgpu().await;

@@ -18,7 +18,7 @@ use uavloc::xfeat::{DIM, DetectOptions, XFeat};
 use wasm_bindgen_test::*;
 
 mod web_common;
-use web_common::{log, webgpu};
+use web_common::{log, webgpu, without_weights};
 
 wasm_bindgen_test_configure!(run_in_dedicated_worker);
 
@@ -59,10 +59,7 @@ async fn dense_error(st: &SafeTensors<'_>, key: &str, got: Tensor<4>) -> (f32, f
 
 #[wasm_bindgen_test]
 async fn webgpu_xfeat_reproduces_the_reference() {
-    if WEIGHTS.is_empty() {
-        log(
-            "skip webgpu_xfeat_reproduces_the_reference: no XFeat weights at build time (bash scripts/models.sh, then rebuild)",
-        );
+    if without_weights(WEIGHTS, "webgpu_xfeat_reproduces_the_reference", "XFeat") {
         return;
     }
     let device = webgpu().await;

@@ -7,6 +7,17 @@ pub fn log(s: &str) {
     web_sys::console::log_1(&s.into());
 }
 
+/// Whether build.rs left `weights` empty (the models are not installed): logs the skip line of
+/// `test`, naming the model and how to install it.
+pub fn without_weights(weights: &[u8], test: &str, model: &str) -> bool {
+    if weights.is_empty() {
+        log(&format!(
+            "skip {test}: no {model} weights at build time (bash scripts/models.sh, then rebuild)"
+        ));
+    }
+    weights.is_empty()
+}
+
 /// burn's device on the page's WebGPU adapter, which it logs; panics without one.
 pub async fn webgpu() -> Device {
     let w = uavloc::gpu::wgpu_async()
