@@ -21,6 +21,7 @@ pub mod metrics;
 pub mod par;
 pub mod pipeline;
 pub mod plots;
+pub mod raster;
 pub mod reconstruct;
 pub mod result;
 pub mod retrieve;

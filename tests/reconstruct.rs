@@ -34,6 +34,7 @@ fn clip_of(seed: u64, trajectory: Trajectory, hfov_deg: f64) -> (Synthesized, Cl
             frames,
             names,
             hfov_deg: Some(hfov_deg),
+            distortion: None,
         },
     )
 }
@@ -141,6 +142,7 @@ fn bad_frames_are_named_and_the_rest_is_reconstructed() {
         frames: clip.frames[..1].to_vec(),
         names: clip.names[..1].to_vec(),
         hfov_deg: clip.hfov_deg,
+        distortion: None,
     };
     assert!(matches!(run(&one), Err(ReconstructError::TooFewFrames(1))));
 
@@ -152,6 +154,7 @@ fn bad_frames_are_named_and_the_rest_is_reconstructed() {
         frames,
         names: clip.names[..8].to_vec(),
         hfov_deg: clip.hfov_deg,
+        distortion: None,
     };
     let r = run(&bad).unwrap();
     let err = |f: usize| r.frames[f].error.clone().unwrap_or_default();

@@ -206,14 +206,25 @@ async function loadDropped(list) {
   }
   const images = list.filter((f) => f.type.startsWith("image/"));
   if (images.length === 0) throw new Error("no video, image, scene.json or .zip among the dropped files");
-  const { sceneJson, files, notes } = withOrtho(await imageScene(images, satelliteForm(), hfov()));
+  const { sceneJson, files, notes } = withOrtho(await imageScene(images, satelliteForm(), cameraForm()));
   notes.forEach((n) => message(n, "info"));
   return setClip(sceneJson, files, location.href, `${images.length} images`);
 }
 
-function hfov() {
+// The camera the form gives: {hfov_deg, distortion}, null where left empty (estimated).
+function cameraForm() {
   const v = $("hfov").value;
-  return v === "" ? null : Number(v);
+  const lens = $("lens").value.trim();
+  let distortion = null;
+  if (lens !== "") {
+    const parts = lens.split(",").map((x) => x.trim());
+    const k = parts.map(Number);
+    if (parts.length > 2 || parts.some((x) => x === "") || !k.every(Number.isFinite)) {
+      throw new Error(`lens distortion ${JSON.stringify(lens)} is not "k1" or "k1, k2" (numbers)`);
+    }
+    distortion = { k1: k[0], k2: k[1] ?? 0 };
+  }
+  return { hfov_deg: v === "" ? null : Number(v), distortion };
 }
 
 async function sampleCurrentVideo() {
@@ -221,7 +232,7 @@ async function sampleCurrentVideo() {
   const count = Number($("video-count").value);
   const every = Number($("video-every").value);
   setStage(`sampling ${videoFile.name}…`, 0);
-  const { sceneJson, files, notes } = withOrtho(await sampleVideo(videoFile, { count, every }, satelliteForm(), hfov(),
+  const { sceneJson, files, notes } = withOrtho(await sampleVideo(videoFile, { count, every }, satelliteForm(), cameraForm(),
     (share) => setStage(`sampling ${videoFile.name}…`, share), flightLogFile));
   setStage("", 0);
   notes.forEach((n) => message(n, "info"));

@@ -15,9 +15,11 @@ export const LIMITS = {
   exifHead: 256 << 10,
 };
 
-function scene(name, frames, gallery, hfov, gnss) {
+// `camera`: {hfov_deg, distortion}, each null when unknown (docs/FORMAT_EXTENSIONS.md).
+function scene(name, frames, gallery, camera, gnss) {
   const s = { format: "uavloc-scene/1", name, frames, gallery };
-  if (hfov) s.camera = { hfov_deg: hfov };
+  const known = Object.entries(camera).filter(([, v]) => v !== null);
+  if (known.length) s.camera = Object.fromEntries(known);
   if (gnss) s.gnss = gnss;
   return JSON.stringify(s, null, 2);
 }
@@ -44,7 +46,7 @@ function seek(video, t) {
 
 // Samples `count` frames evenly (or one every `every` seconds when > 0). `log` ({name, bytes}
 // or null) is the video's DJI flight log; one that does not fit is a note, and the clip loads.
-export async function sampleVideo(file, { count, every }, gallery, hfov, onProgress, log) {
+export async function sampleVideo(file, { count, every }, gallery, camera, onProgress, log) {
   const video = document.createElement("video");
   video.muted = true;
   video.preload = "auto";
@@ -93,7 +95,7 @@ export async function sampleVideo(file, { count, every }, gallery, hfov, onProgr
         notes.push(`${e}; the clip is loaded without it`);
       }
     }
-    return { sceneJson: scene(file.name, frames, gallery, hfov, gnss), files, notes };
+    return { sceneJson: scene(file.name, frames, gallery, camera, gnss), files, notes };
   } finally {
     URL.revokeObjectURL(url);
   }
@@ -118,8 +120,8 @@ async function frameOf(f) {
 }
 
 // Images in name order become the clip's frames (downscaled to LIMITS.maxSide); their EXIF gives
-// the field of view when `hfov` is null, and the drone's GNSS.
-export async function imageScene(images, gallery, hfov) {
+// the field of view when `camera.hfov_deg` is null, and the drone's GNSS.
+export async function imageScene(images, gallery, camera) {
   if (images.length < 2) throw new Error(`${images.length} image given; at least 2 frames are needed`);
   if (images.length > LIMITS.maxFrames) throw new Error(`${images.length} images; at most ${LIMITS.maxFrames} frames`);
   const sorted = [...images].sort((a, b) => a.name.localeCompare(b.name, undefined, { numeric: true }));
@@ -138,10 +140,10 @@ export async function imageScene(images, gallery, hfov) {
   }
   const meta = clipMetadata(heads, sizes, sorted.map((f) => f.name));
   const notes = [...meta.warnings];
-  if (hfov === null && meta.hfov_deg !== null) {
-    hfov = meta.hfov_deg;
-    notes.push(`field of view ${hfov.toFixed(1)}° (${meta.hfov_from})`);
+  if (camera.hfov_deg === null && meta.hfov_deg !== null) {
+    camera = { ...camera, hfov_deg: meta.hfov_deg };
+    notes.push(`field of view ${meta.hfov_deg.toFixed(1)}° (${meta.hfov_from})`);
   }
   if (meta.gnss) notes.push(`the drone's GNSS from ${meta.gnss.source} (not exact truth)`);
-  return { sceneJson: scene(`${images.length} images`, frames, gallery, hfov, meta.gnss), files, notes };
+  return { sceneJson: scene(`${images.length} images`, frames, gallery, camera, meta.gnss), files, notes };
 }

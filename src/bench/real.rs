@@ -63,6 +63,7 @@ pub fn photos(dir: &Path) -> Result<Photos, String> {
             frames,
             names: read.into_iter().map(|(n, _)| n).collect(),
             hfov_deg: meta.hfov.map(|h| h.0),
+            distortion: None,
         },
     })
 }
@@ -183,6 +184,8 @@ pub struct WindowRun {
     pub gps: Option<GpsAgreement>,
     pub colmap_m: Option<(f64, f64)>,
     pub seconds: f64,
+    /// The first frame's camera as reconstructed (its lens estimated).
+    pub camera: crate::reconstruct::Intrinsics,
 }
 
 /// Reconstructs frames `range` of `photos` and measures them against the GPS and, when given,
@@ -196,6 +199,7 @@ pub fn reconstruct_window(
         frames: photos.clip.frames[range.clone()].to_vec(),
         names: photos.clip.names[range.clone()].to_vec(),
         hfov_deg: photos.clip.hfov_deg,
+        distortion: photos.clip.distortion,
     };
     let t = web_time::Instant::now();
     let rec = pollster::block_on(ClassicalEngine::default().reconstruct(&clip, &mut |_, _| true))
@@ -210,6 +214,7 @@ pub fn reconstruct_window(
         gps: gps_agreement(&rec, &photos.fixes[range.clone()]),
         colmap_m: colmap.and_then(|c| agreement_with(&rec, &c[range])),
         seconds: t.elapsed().as_secs_f64(),
+        camera: rec.frames[0].intrinsics,
     })
 }
 
@@ -288,7 +293,7 @@ pub fn agreement_with(
 fn row(id: String, a: &Result<WindowRun, String>) -> Value {
     match a {
         Ok(w) => {
-            let mut v = json!({"id": id, "seconds": w.seconds});
+            let mut v = json!({"id": id, "seconds": w.seconds, "camera": w.camera.to_string()});
             if let Some(g) = &w.gps {
                 v["registered"] = json!(g.registered);
                 v["frames"] = json!(g.frames);
@@ -384,6 +389,8 @@ pub fn caliterra(
         .map(|g| (g.horizontal_median_m, g.horizontal_max_m))
         .collect();
     let against_colmap: Vec<(f64, f64)> = ok.iter().filter_map(|w| w.colmap_m).collect();
+    let lenses = ok.iter().filter(|w| !w.camera.radial.is_none()).count();
+    println!("  a lens estimated in {lenses} of {} windows", ok.len());
     let complete = ok
         .iter()
         .filter_map(|w| w.gps.as_ref())
@@ -398,6 +405,7 @@ pub fn caliterra(
         "windows": windows.len(),
         "windows_reconstructed": ok.len(),
         "windows_fully_registered": complete,
+        "windows_with_a_lens": lenses,
         "windows_against_gps_horizontal_m": spread(&gps),
         "windows_against_colmap_m": spread(&against_colmap),
     });

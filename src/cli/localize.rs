@@ -26,9 +26,8 @@ pub(super) struct Args {
     /// mosaic (docs/RESULTS.md, "The gallery's mosaic").
     #[arg(long)]
     no_mosaic: bool,
-    /// Ignore the scene's field of view and estimate the focal length.
-    #[arg(long)]
-    no_fov: bool,
+    #[command(flatten)]
+    prior: super::CameraPrior,
     /// A DJI flight log (.SRT) of the video the frames were taken from: the drone's GNSS at
     /// each frame's `t`, scored against beside the ground truth (not exact truth).
     #[arg(long)]
@@ -51,7 +50,7 @@ pub(super) fn run(a: Args) -> Result<()> {
         validation,
         matcher,
         no_mosaic,
-        no_fov,
+        prior,
         flight_log,
         weights,
         vggt_config,
@@ -81,11 +80,8 @@ pub(super) fn run(a: Args) -> Result<()> {
     if let Some(log) = &flight_log {
         s.scene.gnss = Some(read_flight_log(log, &s.scene.frames)?);
     }
-    let mut clip = s.clip().map_err(anyhow::Error::msg)?;
-    if no_fov {
-        clip.hfov_deg = None;
-    }
-    if let Some((h, why)) = s.hfov().filter(|_| !no_fov) {
+    let clip = prior.clip(&s)?;
+    if let Some((h, why)) = s.hfov().filter(|_| !prior.no_fov) {
         println!("field of view {h:.2}° ({why})");
     }
     let run = pipeline::run_scene(
@@ -104,6 +100,9 @@ pub(super) fn run(a: Args) -> Result<()> {
     )
     .map_err(anyhow::Error::msg)?;
     eprintln!();
+    if let Some(f) = run.reconstruction.frames.first() {
+        println!("camera: {}", f.intrinsics);
+    }
     let score = match &s.scene.ground_truth {
         Some(_) => Some(metrics::score(
             &s.scene,

@@ -16,6 +16,31 @@ mod serve;
 mod synthetic;
 mod vggt;
 
+/// What of the scene's camera to ignore, so that it is estimated instead.
+#[derive(clap::Args, Debug)]
+struct CameraPrior {
+    /// Ignore the scene's field of view (and the frames' EXIF) and estimate the focal length.
+    #[arg(long)]
+    no_fov: bool,
+    /// Ignore the scene's lens distortion (camera.distortion) and estimate it.
+    #[arg(long)]
+    no_lens: bool,
+}
+
+impl CameraPrior {
+    /// The scene's clip without the priors ignored.
+    fn clip(&self, s: &scene::LoadedScene) -> Result<crate::reconstruct::Clip> {
+        let mut clip = s.clip().map_err(anyhow::Error::msg)?;
+        if self.no_fov {
+            clip.hfov_deg = None;
+        }
+        if self.no_lens {
+            clip.distortion = None;
+        }
+        Ok(clip)
+    }
+}
+
 #[derive(Parser)]
 #[command(
     name = "uavloc",
@@ -69,9 +94,8 @@ enum Command {
         scene: PathBuf,
         #[arg(long, default_value = "out/reconstruct")]
         out: PathBuf,
-        /// Ignore the scene's field of view and estimate the focal length.
-        #[arg(long)]
-        no_fov: bool,
+        #[command(flatten)]
+        prior: CameraPrior,
     },
     /// Run a benchmark suite: `standard` generates (and caches) 24 synthetic scenes across
     /// seeds, trajectories, altitudes and latitudes; `appearance` 24 across the appearance gap
@@ -319,7 +343,7 @@ fn run(cli: Cli) -> Result<()> {
         } => eval(&scene, &result, json),
         Command::Synth(a) => synthetic::run(a),
         Command::Localize(a) => localize::run(a),
-        Command::Reconstruct { scene, out, no_fov } => reconstruct(&scene, &out, no_fov),
+        Command::Reconstruct { scene, out, prior } => reconstruct(&scene, &out, &prior),
         Command::Bench(a) => bench::run(a),
         Command::Vggt(a) => vggt::run(a),
         Command::Serve(a) => serve::run(a),
@@ -420,12 +444,9 @@ fn eval(scene: &Path, result: &Path, json: bool) -> Result<()> {
 
 /// `uavloc reconstruct`: the classical engine's cameras and points, checked against synth.json
 /// when the scene has one.
-fn reconstruct(scene: &Path, out: &Path, no_fov: bool) -> Result<()> {
+fn reconstruct(scene: &Path, out: &Path, prior: &CameraPrior) -> Result<()> {
     let s = scene::load(scene)?;
-    let mut clip = s.clip().map_err(anyhow::Error::msg)?;
-    if no_fov {
-        clip.hfov_deg = None;
-    }
+    let clip = prior.clip(&s)?;
     let t = web_time::Instant::now();
     let r = ClassicalEngine::default().run(&clip, &mut |stage, share| {
         eprint!("\r{:>3.0} % {stage:<16}", 100.0 * share);
@@ -444,10 +465,10 @@ fn reconstruct(scene: &Path, out: &Path, no_fov: bool) -> Result<()> {
         .map(|(n, ms)| format!("{n} {ms:.0} ms"))
         .collect();
     println!(
-        "{}/{} frames registered, focal {:.1} px, {} dense and {} sparse points in {:.2} s ({})",
+        "{}/{} frames registered, {}, {} dense and {} sparse points in {:.2} s ({})",
         r.registered().len(),
         r.frames.len(),
-        r.frames[0].intrinsics.f,
+        r.frames[0].intrinsics,
         r.points.len(),
         r.sparse.len(),
         t.elapsed().as_secs_f64(),

@@ -51,8 +51,29 @@ pub(super) struct Args {
     /// scene-geotiff.json, whose gallery is cut from it.
     #[arg(long)]
     geotiff: bool,
+    /// The terrain's relief (m, up to 200): a hill and a valley across the site.
+    #[arg(long, default_value_t = 0.0)]
+    relief: f64,
+    /// The UAV camera's radial lens distortion "k1,k2" (e.g. -0.15,0.03), written to the scene's
+    /// camera.distortion.
+    #[arg(long, value_parser = parse_lens, allow_hyphen_values = true)]
+    lens: Option<crate::camera::Radial>,
     #[command(flatten)]
     look: LookArgs,
+}
+
+/// "k1" or "k1,k2".
+fn parse_lens(s: &str) -> Result<crate::camera::Radial, String> {
+    let k: Vec<f64> = s
+        .split(',')
+        .map(|x| x.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .map_err(|e| format!("{s:?} is not k1 or k1,k2: {e}"))?;
+    match k[..] {
+        [k1] => Ok(crate::camera::Radial { k1, k2: 0.0 }),
+        [k1, k2] => Ok(crate::camera::Radial { k1, k2 }),
+        _ => Err(format!("{s:?} has {} numbers; k1 or k1,k2", k.len())),
+    }
 }
 
 pub(super) fn run(a: Args) -> Result<()> {
@@ -76,6 +97,8 @@ pub(super) fn run(a: Args) -> Result<()> {
         exposure,
         no_xyz,
         geotiff,
+        relief,
+        lens,
         look,
     } = a;
     let cfg = look.apply(SynthConfig {
@@ -97,6 +120,8 @@ pub(super) fn run(a: Args) -> Result<()> {
         exposure_stops: exposure,
         xyz: !no_xyz,
         geotiff,
+        relief_m: relief,
+        distortion: lens,
         ..SynthConfig::default()
     });
     let t = web_time::Instant::now();

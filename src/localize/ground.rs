@@ -129,6 +129,59 @@ fn oriented(n: Vector3<f64>, p: &Vector3<f64>, cameras: &[Vector3<f64>]) -> Opti
     }
 }
 
+/// Least share of the largest eigenvalue of the cameras' x axes' scatter that a direction needs
+/// to count as spanned by them (an orbit spans two directions at 0.5 each; a straight flyover
+/// one, the others under 0.01).
+const LEVEL_SPAN: f64 = 0.05;
+/// Angles (°) between the fitted plane and the level vertical: under `MIN_TILT_DEG` the ground is
+/// taken as flat and the plane kept (the standard suite's differ by 0.04–0.35°, the appearance
+/// suite's by 0.04–0.80°, each accurate to a few tenths; 57 m of relief tilts the plane 11°),
+/// over `MAX_TILT_DEG` the cameras are taken to roll and the plane is kept too.
+const MIN_TILT_DEG: f64 = 2.0;
+const MAX_TILT_DEG: f64 = 25.0;
+
+/// The ground plane levelled by the cameras: a UAV's gimbal keeps the horizon level, so every
+/// camera's x axis (`rights`) is horizontal, and the vertical is what they are all
+/// perpendicular to. The fitted normal, which tilts with the terrain (a hillside, a valley's
+/// flank), is replaced by its part outside the directions the x axes span: the vertical itself
+/// when they turn (an orbit, a curve), the normal less its component along them when they are
+/// parallel (a straight flyover). The plane keeps the median height of the fit's inliers among
+/// `points`. Where the two agree within [`MIN_TILT_DEG`] (flat ground) the fitted plane is
+/// returned as it is.
+pub fn level(fit: &GroundFit, rights: &[Vector3<f64>], points: &[Vector3<f64>]) -> Plane {
+    let plane = &fit.plane;
+    let scatter = rights
+        .iter()
+        .fold(Matrix3::zeros(), |m, r| m + r * r.transpose());
+    let eig = scatter.symmetric_eigen();
+    let largest = eig.eigenvalues.max();
+    let mut up = Vector3::zeros();
+    for k in (0..3).filter(|&k| eig.eigenvalues[k] < LEVEL_SPAN * largest) {
+        let e = eig.eigenvectors.column(k);
+        up += e * e.dot(&plane.normal);
+    }
+    let tilt = up
+        .normalize()
+        .dot(&plane.normal)
+        .clamp(-1.0, 1.0)
+        .acos()
+        .to_degrees();
+    let inliers = points
+        .iter()
+        .filter(|x| plane.height(x).abs() < fit.threshold);
+    if !(up.norm() > 1e-6 && (MIN_TILT_DEG..=MAX_TILT_DEG).contains(&tilt))
+        || inliers.clone().next().is_none()
+    {
+        return *plane;
+    }
+    let normal = up.normalize();
+    let mut heights: Vec<f64> = inliers.map(|x| normal.dot(x)).collect();
+    Plane {
+        normal,
+        d: -crate::metrics::median(&mut heights),
+    }
+}
+
 /// Normal and centroid of the total-least-squares plane through `pts`.
 fn least_squares(pts: &[&Vector3<f64>]) -> Option<(Vector3<f64>, Vector3<f64>)> {
     if pts.len() < 3 {
@@ -146,6 +199,52 @@ fn least_squares(pts: &[&Vector3<f64>]) -> Option<(Vector3<f64>, Vector3<f64>)> 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn level_takes_the_vertical_from_level_cameras_and_keeps_a_rolled_clip_s_plane() {
+        // A plane fitted to a hillside, tilted 12° about the x axis.
+        let t = 12f64.to_radians();
+        let tilted = Plane {
+            normal: Vector3::new(0.0, -t.sin(), t.cos()),
+            d: 0.0,
+        };
+        // Every point counts as the fit's inlier.
+        let fit = |plane: Plane| GroundFit {
+            plane,
+            inlier_share: 1.0,
+            threshold: f64::INFINITY,
+        };
+        let ground: Vec<Vector3<f64>> = (0..50)
+            .map(|i| Vector3::new(f64::from(i), 0.0, 3.0 + f64::from(i % 5)))
+            .collect();
+        let angle = |p: &Plane, v: Vector3<f64>| p.normal.angle(&v).to_degrees();
+        // An orbit: the x axes turn all round the horizon.
+        let orbit: Vec<Vector3<f64>> = (0..16)
+            .map(|k| f64::from(k) * std::f64::consts::TAU / 16.0)
+            .map(|a| Vector3::new(a.cos(), a.sin(), 0.0))
+            .collect();
+        let p = level(&fit(tilted), &orbit, &ground);
+        assert!(angle(&p, Vector3::z()) < 1e-9, "{p:?}");
+        assert!((p.d + 5.0).abs() < 1e-9, "median height 5: {p:?}");
+        // A straight flyover heading north: x axes all east; the tilt about x is not seen.
+        let east = vec![Vector3::x(); 16];
+        let p = level(&fit(tilted), &east, &ground);
+        assert!((angle(&p, tilted.normal)) < 1e-9, "{p:?}");
+        // Heading east: x axes all south, the tilt about x is along them and removed.
+        let south = vec![-Vector3::y(); 16];
+        assert!(angle(&level(&fit(tilted), &south, &ground), Vector3::z()) < 1e-9);
+        // Flat ground, fitted 1° off the level: the fit is kept.
+        let f = 1f64.to_radians();
+        let flat = Plane {
+            normal: Vector3::new(0.0, -f.sin(), f.cos()),
+            d: 0.0,
+        };
+        assert_eq!(level(&fit(flat), &orbit, &ground), flat);
+        // Heading north, rolled 40°: the horizon they give is not believed.
+        let r = 40f64.to_radians();
+        let rolled = vec![Vector3::new(r.cos(), 0.0, r.sin()); 16];
+        assert_eq!(level(&fit(tilted), &rolled, &ground), tilted);
+    }
 
     #[test]
     fn near_keeps_the_points_within_the_radius_of_a_nadir_along_the_plane() {

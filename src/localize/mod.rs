@@ -276,9 +276,22 @@ pub fn groundwork(rec: &Reconstruction, o: &LocalizeOptions) -> Result<Groundwor
         return Err(LocalizeError::Ground("no frame was reconstructed".into()));
     }
     let pts: Vec<Vector3<f64>> = rec.points.iter().map(|p| p.xyz).collect();
-    let plane = ground::fit(&pts, &cams, o.seed)
-        .map_err(LocalizeError::Ground)?
-        .plane;
+    let fit = ground::fit(&pts, &cams, o.seed).map_err(LocalizeError::Ground)?;
+    let rights: Vec<Vector3<f64>> = reg
+        .iter()
+        .filter_map(|&f| {
+            rec.frames[f]
+                .camera_to_world
+                .map(|p| p.r.column(0).into_owned())
+        })
+        .collect();
+    let plane = ground::level(&fit, &rights, &pts);
+    if plane != fit.plane {
+        let tilt = plane.normal.angle(&fit.plane.normal).to_degrees();
+        warnings.push(format!(
+            "the ground is not flat: the best plane through it is {tilt:.1}° off the cameras' horizon, so the BEV is drawn level by the horizon"
+        ));
+    }
     let mut heights: Vec<f64> = cams.iter().map(|c| plane.height(c)).collect();
     let height = median(&mut heights);
     // Far terrain is left out: an oblique view's ground resolution falls as 1 + (d / h)², so

@@ -8,6 +8,7 @@
 use super::GalleryTile;
 use super::matcher::{Plane, Weighted, downsample, normalised_grey, to_weighted};
 use crate::geo::{self, LatLon};
+use crate::raster::bilinear;
 
 /// Samples across the BEV's longer side when it is scored (about 1.3 m apart on the suites).
 pub const SAMPLES: u32 = 200;
@@ -224,26 +225,6 @@ fn corners_touch(corners: &[[f64; 2]; 4], c: [f64; 2], half: [f64; 2]) -> bool {
             .fold(f64::NEG_INFINITY, f64::max)
     };
     (0..2).all(|a| lo(a) <= c[a] + half[a] && hi(a) >= c[a] - half[a])
-}
-
-/// A pixel's colour in [0, 1] at continuous pixel coordinates, clamped into the image.
-fn bilinear(img: &image::RgbImage, x: f64, y: f64) -> [f32; 3] {
-    let (w, h) = (img.width() as f64, img.height() as f64);
-    let fx = (x - 0.5).clamp(0.0, w - 1.0);
-    let fy = (y - 0.5).clamp(0.0, h - 1.0);
-    let (x0, y0) = (fx.floor() as u32, fy.floor() as u32);
-    let (x1, y1) = (
-        (x0 + 1).min(img.width() - 1),
-        (y0 + 1).min(img.height() - 1),
-    );
-    let (ax, ay) = ((fx - f64::from(x0)) as f32, (fy - f64::from(y0)) as f32);
-    let p = |x: u32, y: u32| img.get_pixel(x, y).0.map(|v| f32::from(v) / 255.0);
-    let (a, b, c, d) = (p(x0, y0), p(x1, y0), p(x0, y1), p(x1, y1));
-    std::array::from_fn(|k| {
-        let top = a[k] + ax * (b[k] - a[k]);
-        let bottom = c[k] + ax * (d[k] - c[k]);
-        top + ay * (bottom - top)
-    })
 }
 
 #[cfg(test)]

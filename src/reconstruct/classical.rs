@@ -1,16 +1,18 @@
 //! The classical engine: no weights, runs anywhere. ORB features → verified pairs (5-point
 //! essential matrix in RANSAC, homography test for degenerate pairs; neighbours in the clip plus
 //! loop-closure candidates) → tracks → incremental registration with bundle adjustment (focal
-//! length refined when the clip has no FOV prior) → plane-sweep densification.
+//! length refined when the clip has no FOV prior, the lens's radial distortion tried when it
+//! has no lens prior) → plane-sweep densification of the undistorted frames.
 
 use super::dense::{DenseOptions, DenseView, DepthMap, depth_map, fuse, neighbours};
 use super::features::{Features, MatchOptions, OrbOptions, match_features, orb};
 use super::incremental::{PairGeometry, Settings, Sparse, register};
-use super::pose::{Intrinsics, Pose};
+use super::pose::{Intrinsics, Pose, Radial};
 use super::solvers::{
     RansacOptions, essential_ransac, homography_poses, homography_ransac, pose_from_essential,
     triangulate, triangulation_angle_deg,
 };
+use super::undistort::undistort;
 use super::{
     Clip, Engine, FrameReconstruction, Point, Progress, ReconstructError, Reconstruction, tracks,
 };
@@ -169,11 +171,7 @@ impl ClassicalEngine {
         laps.lap("matching");
 
         step("verification", 0.35)?;
-        let (w, h) = clip.frames[0].dimensions();
-        let intr = match clip.hfov_deg {
-            Some(hfov) => Intrinsics::from_hfov(w, h, hfov),
-            None => self.focal_search(w, h, &candidates, &raw, &uv),
-        };
+        let intr = self.intrinsics(clip, &candidates, &raw, &uv)?;
         let pairs: Vec<PairGeometry> = crate::par::map(candidates.len(), |i| {
             self.verify(candidates[i], &raw[i], &uv, &intr)
         })
@@ -309,6 +307,8 @@ impl ClassicalEngine {
             max_reprojection_px: 4.0,
             min_angle_deg: 1.0,
             refine_focal: clip.hfov_deg.is_none(),
+            estimate_distortion: clip.distortion.is_none(),
+            image_size: clip.frames[0].dimensions(),
             seed: self.options.seed,
         };
         register(tracks, feats, uv, pairs, intr, &settings, names)
@@ -439,41 +439,70 @@ impl ClassicalEngine {
         })
     }
 
-    /// Without a FOV prior: the focal length under which the best-matched pairs have the most
-    /// epipolar inliers (bundle adjustment refines it afterwards).
+    /// The camera the registration starts from: the clip's field of view, or the focal length
+    /// under which the best-matched pairs verify best (bundle adjustment refines it); the clip's
+    /// lens, else a pinhole (bundle adjustment tries a lens at the end).
+    fn intrinsics(
+        &self,
+        clip: &Clip,
+        candidates: &[(usize, usize)],
+        raw: &[Vec<(usize, usize)>],
+        uv: &[Vec<Vector2<f64>>],
+    ) -> Result<Intrinsics, ReconstructError> {
+        let (w, h) = clip.frames[0].dimensions();
+        let mut best: Vec<usize> = (0..candidates.len()).collect();
+        best.sort_by_key(|&i| std::cmp::Reverse(raw[i].len()));
+        best.truncate(4);
+        let inliers = |intr: &Intrinsics| {
+            best.iter()
+                .filter_map(|&i| self.verify(candidates[i], &raw[i], uv, intr))
+                .map(|p| p.inliers.len())
+                .sum::<usize>()
+        };
+        let radial = clip.distortion.unwrap_or(Radial::NONE);
+        let intr = match clip.hfov_deg {
+            Some(hfov) => Intrinsics::from_hfov(w, h, hfov),
+            None => self.focal_search(w, h, radial, &inliers),
+        };
+        radial.check(intr.corner_radius(w, h)).map_err(|why| {
+            ReconstructError::Engine(format!("the lens's distortion (camera.distortion): {why}"))
+        })?;
+        Ok(Intrinsics { radial, ..intr })
+    }
+
+    /// Without a FOV prior: the focal length (with lens `radial`) under which the best-matched
+    /// pairs have the most epipolar inliers.
     fn focal_search(
         &self,
         w: u32,
         h: u32,
-        candidates: &[(usize, usize)],
-        raw: &[Vec<(usize, usize)>],
-        uv: &[Vec<Vector2<f64>>],
+        radial: Radial,
+        inliers: &(impl Fn(&Intrinsics) -> usize + Sync),
     ) -> Intrinsics {
-        let o = &self.options;
-        let mut best: Vec<usize> = (0..candidates.len()).collect();
-        best.sort_by_key(|&i| std::cmp::Reverse(raw[i].len()));
-        best.truncate(4);
         let hfovs: Vec<f64> = (0..=16).map(|k| 30.0 + 5.0 * k as f64).collect();
         let scores = crate::par::map(hfovs.len(), |k| {
-            let intr = Intrinsics::from_hfov(w, h, hfovs[k]);
-            best.iter()
-                .filter_map(|&i| self.verify(candidates[i], &raw[i], uv, &intr))
-                .map(|p| p.inliers.len())
-                .sum::<usize>()
+            inliers(&Intrinsics {
+                radial,
+                ..Intrinsics::from_hfov(w, h, hfovs[k])
+            })
         });
         let k = (0..hfovs.len()).max_by_key(|&k| scores[k]).unwrap_or(0);
         let hfov = if scores[k] == 0 {
-            o.default_hfov_deg
+            self.options.default_hfov_deg
         } else {
             hfovs[k]
         };
         Intrinsics::from_hfov(w, h, hfov)
     }
 
-    /// Plane-sweep depth maps of the registered frames (depth range from their sparse points),
-    /// fused into coloured points.
+    /// Plane-sweep depth maps of the registered frames, undistorted (depth range from their
+    /// sparse points), fused into coloured points.
     #[allow(clippy::type_complexity)]
     fn densify(&self, clip: &Clip, sparse: &Sparse) -> (Vec<Point>, Vec<Option<(Vec<f32>, u32)>>) {
+        let pinhole: Vec<Option<image::RgbImage>> = crate::par::map(clip.frames.len(), |f| {
+            (sparse.poses[f].is_some() && !sparse.intr.radial.is_none())
+                .then(|| undistort(&clip.frames[f], &sparse.intr))
+        });
         let (frames, views): (Vec<usize>, Vec<DenseView>) = (0..clip.frames.len())
             .filter_map(|f| {
                 let pose = sparse.poses[f]?;
@@ -489,9 +518,9 @@ impl ClassicalEngine {
                 z.sort_by(f64::total_cmp);
                 let (lo, hi) = (z[z.len() / 50], z[z.len() - 1 - z.len() / 50]);
                 let view = DenseView {
-                    rgb: &clip.frames[f],
+                    rgb: pinhole[f].as_ref().unwrap_or(&clip.frames[f]),
                     pose,
-                    intr: sparse.intr,
+                    intr: sparse.intr.without_distortion(),
                     depth_range: (lo * 0.8, hi * 1.25),
                 };
                 Some((f, view))

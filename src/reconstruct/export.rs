@@ -43,6 +43,7 @@ pub fn cameras_json(r: &Reconstruction, names: &[String]) -> serde_json::Value {
                 "image": names.get(i),
                 "width": f.width, "height": f.height,
                 "focal_px": f.intrinsics.f, "principal_point": [f.intrinsics.cx, f.intrinsics.cy],
+                "distortion": f.intrinsics.radial,
                 "camera_to_world": pose,
                 "error": f.error,
             })

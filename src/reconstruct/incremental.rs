@@ -30,6 +30,11 @@ pub struct Settings {
     pub max_reprojection_px: f64,
     pub min_angle_deg: f64,
     pub refine_focal: bool,
+    /// Without a lens prior: try a radial distortion in the last adjustments, kept when it
+    /// explains the keypoints markedly better ([`State::try_lens`]).
+    pub estimate_distortion: bool,
+    /// The frames' size in pixels.
+    pub image_size: (u32, u32),
     pub seed: u64,
 }
 
@@ -52,6 +57,8 @@ struct State<'a> {
     sparse: Sparse,
     retired: Vec<bool>,
     fixed: usize,
+    /// The lens's distortion is being estimated.
+    lens: bool,
 }
 
 /// Registers every frame it can, starting from the best-conditioned pair of `pairs`.
@@ -91,6 +98,19 @@ pub fn register(
     best.ok_or_else(|| "no starting pair".into())
 }
 
+/// Share of the median reprojection error that a lens distortion must remove to be kept: freed
+/// on pinhole clips it removes 0.1–0.2 %, a lens moving the corner 19 px removes 2.0–2.6 % and
+/// one moving it 28 px 5.7–7.9 % (seeds 3 and 5; docs/RESULTS.md, "Lens distortion").
+const LENS_GAIN: f64 = 0.02;
+/// Least displacement (pixels) of the image corner by a lens distortion worth modelling.
+const LENS_MIN_SHIFT_PX: f64 = 1.0;
+
+/// The displacement (pixels) of the image corner farthest from the principal point.
+fn corner_shift_px(intr: &Intrinsics, w: u32, h: u32) -> f64 {
+    let r = intr.corner_radius(w, h);
+    intr.f * r * (intr.radial.factor(r * r) - 1.0).abs()
+}
+
 /// Starting pairs tried of each kind (essential, planar), best first, while a start places fewer
 /// than half the frames.
 const STARTS: usize = 3;
@@ -125,6 +145,7 @@ fn register_from(
         },
         retired: vec![false; n_tracks],
         fixed: a,
+        lens: false,
     };
     st.sparse.poses[a] = Some(Pose::identity());
     st.sparse.poses[b] = init.relative;
@@ -169,9 +190,12 @@ fn register_from(
         }
     }
     st.triangulate_new();
-    st.adjust(40, s.refine_focal);
+    st.adjust(40, true);
+    if s.estimate_distortion {
+        st.try_lens();
+    }
     st.reject_outliers();
-    st.adjust(20, s.refine_focal);
+    st.adjust(20, true);
     st.sparse.tracks = st.tracks;
     st.sparse
 }
@@ -405,17 +429,10 @@ impl State<'_> {
 
     /// Drops points with an observation reprojecting worse than the threshold.
     fn reject_outliers(&mut self) {
-        let intr = self.sparse.intr;
-        for (t, obs) in self.tracks.tracks.iter().enumerate() {
-            let Some(p) = self.sparse.points[t] else {
-                continue;
-            };
-            let bad = obs.iter().any(|&(f, k)| {
-                self.sparse.poses[f].is_some_and(|pose| {
-                    intr.project(&pose.apply(&p))
-                        .is_none_or(|q| (q - self.uv[f][k]).norm() > self.s.max_reprojection_px)
-                })
-            });
+        for t in 0..self.tracks.tracks.len() {
+            let bad = self
+                .track_residuals_px(t)
+                .any(|r| r.is_none_or(|r| r > self.s.max_reprojection_px));
             if bad {
                 self.sparse.points[t] = None;
                 self.retired[t] = true;
@@ -423,8 +440,63 @@ impl State<'_> {
         }
     }
 
-    /// Bundle adjustment of every registered frame and point.
-    fn adjust(&mut self, iterations: usize, refine_focal: bool) {
+    /// The reprojection error (pixels) of each observation of track `t`'s point by a registered
+    /// frame; `None` where the point is behind that camera. Empty for a track without a point.
+    fn track_residuals_px(&self, t: usize) -> impl Iterator<Item = Option<f64>> + '_ {
+        let point = self.sparse.points[t];
+        self.tracks.tracks[t].iter().filter_map(move |&(f, k)| {
+            let (p, pose) = (point?, self.sparse.poses[f]?);
+            Some(
+                self.sparse
+                    .intr
+                    .project(&pose.apply(&p))
+                    .map(|q| (q - self.uv[f][k]).norm()),
+            )
+        })
+    }
+
+    /// Adjusts with the lens's radial distortion free, and keeps the result when it lowers the
+    /// median reprojection error by [`LENS_GAIN`] and moves the image corner by at least
+    /// [`LENS_MIN_SHIFT_PX`]; otherwise the pinhole model is restored as it was.
+    fn try_lens(&mut self) {
+        let before = (
+            self.sparse.poses.clone(),
+            self.sparse.points.clone(),
+            self.sparse.intr,
+            self.sparse.rmse_px,
+        );
+        let median0 = self.median_residual_px();
+        self.lens = true;
+        self.adjust(40, true);
+        let median1 = self.median_residual_px();
+        let (w, h) = self.s.image_size;
+        let shift = corner_shift_px(&self.sparse.intr, w, h);
+        if median1 < (1.0 - LENS_GAIN) * median0 && shift >= LENS_MIN_SHIFT_PX {
+            // The pinhole left out the points its error kept above the threshold: mostly those
+            // near the edges, which tell the lens best.
+            for _ in 0..2 {
+                self.triangulate_new();
+                self.adjust(40, true);
+            }
+            return;
+        }
+        self.lens = false;
+        let s = &mut self.sparse;
+        (s.poses, s.points, s.intr, s.rmse_px) = before;
+    }
+
+    /// Median reprojection error (pixels) of the registered frames' observations of points in
+    /// front of them.
+    fn median_residual_px(&self) -> f64 {
+        let mut r: Vec<f64> = (0..self.tracks.tracks.len())
+            .flat_map(|t| self.track_residuals_px(t).flatten())
+            .collect();
+        crate::metrics::median(&mut r)
+    }
+
+    /// Bundle adjustment of every registered frame and point; the focal length is refined only
+    /// in the `last` adjustments, the distortion once [`State::try_lens`] has kept it.
+    fn adjust(&mut self, iterations: usize, last: bool) {
         let frames: Vec<usize> = (0..self.sparse.poses.len())
             .filter(|&f| self.sparse.poses[f].is_some())
             .collect();
@@ -458,7 +530,8 @@ impl State<'_> {
         let opts = BundleOptions {
             max_iterations: iterations,
             loss_px: 2.0,
-            refine_focal,
+            refine_focal: last && self.s.refine_focal,
+            refine_distortion: last && self.lens,
             fixed_cameras: vec![cam_of[self.fixed]],
             ..BundleOptions::default()
         };

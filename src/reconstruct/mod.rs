@@ -16,10 +16,11 @@ mod incremental;
 pub mod pose;
 pub mod solvers;
 mod tracks;
+pub mod undistort;
 pub mod vggt;
 
 pub use classical::{ClassicalEngine, ClassicalOptions};
-pub use pose::{Intrinsics, Pose};
+pub use pose::{Intrinsics, Pose, Radial};
 pub use vggt::VggtEngine;
 
 use image::RgbImage;
@@ -31,6 +32,9 @@ pub struct Clip {
     pub names: Vec<String>,
     /// The horizontal field of view of every frame, when known.
     pub hfov_deg: Option<f64>,
+    /// The lens's radial distortion, when known (`Some(Radial::NONE)`: a pinhole); the classical
+    /// engine estimates it when `None`.
+    pub distortion: Option<Radial>,
 }
 
 /// One reconstructed frame.

@@ -1,6 +1,7 @@
-//! Rigid camera poses (world to camera, OpenCV axes: x right, y down, z forward) and pinhole
-//! intrinsics with square pixels.
+//! Rigid camera poses (world to camera, OpenCV axes: x right, y down, z forward) and intrinsics
+//! with square pixels and radial distortion.
 
+pub use crate::camera::Radial;
 use nalgebra::{Matrix3, Rotation3, Vector2, Vector3};
 
 /// World-to-camera transform: `x_cam = r · x_world + t`.
@@ -68,43 +69,82 @@ impl Pose {
     }
 }
 
-/// Pinhole intrinsics in pixels: focal length `f` (fx = fy) and principal point. Pixel (i, j)
-/// covers [i, i+1) × [j, j+1), so its centre is (i + 0.5, j + 0.5).
+/// Intrinsics in pixels: focal length `f` (fx = fy), principal point and the lens's radial
+/// distortion. Pixel (i, j) covers [i, i+1) × [j, j+1), so its centre is (i + 0.5, j + 0.5).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Intrinsics {
     pub f: f64,
     pub cx: f64,
     pub cy: f64,
+    pub radial: Radial,
 }
 
 impl Intrinsics {
-    /// Horizontal field of view `hfov_deg` over `width` pixels, principal point at the centre.
-    pub fn from_hfov(width: u32, height: u32, hfov_deg: f64) -> Intrinsics {
+    /// A pinhole camera.
+    pub fn pinhole(f: f64, cx: f64, cy: f64) -> Intrinsics {
         Intrinsics {
-            f: f64::from(width) / 2.0 / (hfov_deg.to_radians() / 2.0).tan(),
-            cx: f64::from(width) / 2.0,
-            cy: f64::from(height) / 2.0,
+            f,
+            cx,
+            cy,
+            radial: Radial::NONE,
         }
+    }
+
+    /// Horizontal field of view `hfov_deg` over `width` pixels, principal point at the centre,
+    /// no distortion.
+    pub fn from_hfov(width: u32, height: u32, hfov_deg: f64) -> Intrinsics {
+        Intrinsics::pinhole(
+            f64::from(width) / 2.0 / (hfov_deg.to_radians() / 2.0).tan(),
+            f64::from(width) / 2.0,
+            f64::from(height) / 2.0,
+        )
+    }
+
+    /// The same camera without its distortion (what an undistorted image has).
+    pub fn without_distortion(&self) -> Intrinsics {
+        Intrinsics::pinhole(self.f, self.cx, self.cy)
     }
 
     /// Pixel of a point in camera coordinates; `None` at or behind the camera.
     pub fn project(&self, xc: &Vector3<f64>) -> Option<Vector2<f64>> {
-        (xc.z > 1e-9).then(|| {
-            Vector2::new(
-                self.cx + self.f * xc.x / xc.z,
-                self.cy + self.f * xc.y / xc.z,
-            )
-        })
+        (xc.z > 1e-9).then(|| self.pixel(xc))
     }
 
-    /// Normalised image coordinates `((u − cx)/f, (v − cy)/f)`.
+    /// Pixel of a point in camera coordinates that the caller knows is in front of the camera.
+    pub fn pixel(&self, xc: &Vector3<f64>) -> Vector2<f64> {
+        let (x, y) = self.radial.distort(xc.x / xc.z, xc.y / xc.z);
+        Vector2::new(self.cx + self.f * x, self.cy + self.f * y)
+    }
+
+    /// Normalised coordinates of the ray imaged at pixel `uv` (distortion removed).
     pub fn normalize(&self, uv: &Vector2<f64>) -> Vector2<f64> {
-        Vector2::new((uv.x - self.cx) / self.f, (uv.y - self.cy) / self.f)
+        let (x, y) = self
+            .radial
+            .undistort((uv.x - self.cx) / self.f, (uv.y - self.cy) / self.f);
+        Vector2::new(x, y)
     }
 
-    /// The 3×3 matrix K.
+    /// The normalised radius of the image corner farthest from the principal point.
+    pub fn corner_radius(&self, width: u32, height: u32) -> f64 {
+        let dx = self.cx.max(f64::from(width) - self.cx);
+        let dy = self.cy.max(f64::from(height) - self.cy);
+        dx.hypot(dy) / self.f
+    }
+
+    /// The 3×3 matrix K of the pinhole part.
     pub fn k(&self) -> Matrix3<f64> {
         Matrix3::new(self.f, 0.0, self.cx, 0.0, self.f, self.cy, 0.0, 0.0, 1.0)
+    }
+}
+
+impl std::fmt::Display for Intrinsics {
+    /// "focal 554.3 px, lens k1 −0.1500 k2 0.0300" (or "…, no lens distortion").
+    fn fmt(&self, out: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(out, "focal {:.1} px, ", self.f)?;
+        match self.radial {
+            r if r.is_none() => write!(out, "no lens distortion"),
+            r => write!(out, "lens k1 {:.4} k2 {:.4}", r.k1, r.k2),
+        }
     }
 }
 

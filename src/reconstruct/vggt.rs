@@ -3,6 +3,7 @@
 //! point map, keeping each frame's most confident half. Read back asynchronously, so the same
 //! code runs on WebGPU.
 
+use super::undistort::undistort;
 use super::{
     Clip, Engine, FrameReconstruction, Intrinsics, Point, Pose, Progress, ReconstructError,
     Reconstruction,
@@ -47,7 +48,9 @@ impl VggtEngine {
         (width, height)
     }
 
-    /// The clip at the model's input size, as `[S, 3, H, W]` and as images.
+    /// The clip at the model's input size, as `[S, 3, H, W]` and as images; frames through a
+    /// lens the clip gives (with its field of view) are undistorted first, since VGGT predicts
+    /// pinhole cameras.
     pub fn clip_input(
         &self,
         clip: &Clip,
@@ -76,10 +79,20 @@ impl VggtEngine {
             )));
         }
         let (w, h) = self.input_size(w0, h0);
+        let lens = match (clip.distortion, clip.hfov_deg) {
+            (Some(radial), Some(hfov)) => Some(Intrinsics {
+                radial,
+                ..Intrinsics::from_hfov(w0, h0, hfov)
+            }),
+            _ => None,
+        };
         let small: Vec<image::RgbImage> = clip
             .frames
             .iter()
-            .map(|f| resize(f, w, h, FilterType::Triangle))
+            .map(|f| match &lens {
+                Some(intr) => resize(&undistort(f, intr), w, h, FilterType::Triangle),
+                None => resize(f, w, h, FilterType::Triangle),
+            })
             .collect();
         Ok((self.tensor(&small), small))
     }
@@ -156,11 +169,11 @@ impl Engine for VggtEngine {
                 let k = &intr[9 * i..9 * i + 9];
                 FrameReconstruction {
                     camera_to_world: Some(Pose { r, t }.inverse()),
-                    intrinsics: Intrinsics {
-                        f: f64::from(k[0]) * sx,
-                        cx: f64::from(k[2]) * sx,
-                        cy: f64::from(k[5]) * sx,
-                    },
+                    intrinsics: Intrinsics::pinhole(
+                        f64::from(k[0]) * sx,
+                        f64::from(k[2]) * sx,
+                        f64::from(k[5]) * sx,
+                    ),
                     width: w0,
                     height: h0,
                     error: None,
@@ -195,8 +208,17 @@ impl Engine for VggtEngine {
             frames,
             points,
             sparse: Vec::new(),
-            warnings: Vec::new(),
+            warnings: lens_warning(clip).into_iter().collect(),
             timings_ms: vec![("vggt forward", forward_ms)],
         })
     }
+}
+
+/// A clip's lens distortion that the engine could not remove: undistorting needs the focal
+/// length, which only a field of view gives.
+fn lens_warning(clip: &Clip) -> Option<String> {
+    let lens = clip.distortion.filter(|r| !r.is_none());
+    (lens.is_some() && clip.hfov_deg.is_none()).then(|| {
+        "the VGGT engine ignored the lens's distortion: undistorting needs the camera's field of view (camera.hfov_deg or EXIF)".to_string()
+    })
 }

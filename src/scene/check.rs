@@ -13,6 +13,11 @@ pub const MPP_RANGE: std::ops::RangeInclusive<f64> = 0.001..=10_000.0;
 /// nearly parallel to the rays at its edges (a fisheye needs a lens model).
 pub const HFOV_RANGE: std::ops::RangeInclusive<f64> = 1.0..=170.0;
 
+/// Largest |k1|, |k2| accepted: real lenses have |k1| < 0.5; beyond 2 the model folds within
+/// a normalised radius of 0.4 (a 45° field of view), which [`crate::camera::Radial::check`]
+/// reports against the frame's own corner.
+pub const DISTORTION_RANGE: f64 = 2.0;
+
 pub(super) fn structure(s: &Scene, file: &str) -> Result<(), FormatErrors> {
     let mut p = Problems::new(file);
     p.check(s.format == SCENE_FORMAT, "format", || {
@@ -49,6 +54,15 @@ pub(super) fn structure(s: &Scene, file: &str) -> Result<(), FormatErrors> {
                 HFOV_RANGE.end()
             )
         });
+    }
+    if let Some(d) = s.camera.as_ref().and_then(|c| c.distortion) {
+        for (k, v) in [("k1", d.k1), ("k2", d.k2)] {
+            p.number(
+                v,
+                -DISTORTION_RANGE..=DISTORTION_RANGE,
+                format!("camera.distortion.{k}"),
+            );
+        }
     }
     let ids: Vec<String> = match &s.gallery {
         Gallery::Tiles { tiles } => {

@@ -284,6 +284,7 @@ impl LoadedScene {
             frames,
             names: self.scene.frames.iter().map(|f| f.image.clone()).collect(),
             hfov_deg: self.hfov().map(|(h, _)| h),
+            distortion: self.scene.camera.as_ref().and_then(|c| c.distortion),
         })
     }
 }

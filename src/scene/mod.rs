@@ -67,6 +67,9 @@ pub struct Frame {
 pub struct Camera {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub hfov_deg: Option<f64>,
+    /// The lens's radial distortion (docs/FORMAT_EXTENSIONS.md); estimated when absent.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub distortion: Option<crate::camera::Radial>,
 }
 
 /// A georeferenced, north-up satellite image.

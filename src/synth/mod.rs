@@ -16,7 +16,7 @@ pub mod world;
 
 pub use world::Town;
 
-use crate::camera::{Camera, Vec3};
+use crate::camera::{Camera, Radial, Vec3};
 use crate::geo::{self, LatLon};
 use crate::scene::{Frame, Gallery, GroundTruth, SCENE_FORMAT, Scene, Tile, TruePose};
 use image::RgbImage;
@@ -119,6 +119,12 @@ pub struct SynthConfig {
     /// The orbit's radius at the first and last frame (m); `None`: 200 → 130.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub orbit_radius_m: Option<[f64; 2]>,
+    /// The terrain's relief (m): a hill and a valley across the site; flat at 0.
+    #[serde(default, skip_serializing_if = "is_default")]
+    pub relief_m: f64,
+    /// The UAV camera's lens distortion (written to the scene's `camera.distortion`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub distortion: Option<Radial>,
 }
 
 impl Default for SynthConfig {
@@ -151,6 +157,8 @@ impl Default for SynthConfig {
             season: Season::Same,
             roof_hue_deg: 0.0,
             orbit_radius_m: None,
+            relief_m: 0.0,
+            distortion: None,
         }
     }
 }
@@ -199,6 +207,15 @@ impl SynthConfig {
         }
         if !(10.0..=150.0).contains(&self.hfov_deg) {
             return bad("hfov_deg", format!("{} is not in [10, 150]", self.hfov_deg));
+        }
+        if let Some(d) = self.distortion {
+            let corner =
+                crate::reconstruct::Intrinsics::from_hfov(self.width, self.height, self.hfov_deg)
+                    .corner_radius(self.width, self.height);
+            d.check(corner).or_else(|why| bad("distortion", why))?;
+        }
+        if !(0.0..=200.0).contains(&self.relief_m) {
+            return bad("relief_m", format!("{} is not in [0, 200]", self.relief_m));
         }
         if !(100.0..=3000.0).contains(&self.size_m) || !(0.05..=2.0).contains(&self.cell_m) {
             return bad(
@@ -280,7 +297,8 @@ pub fn generate_files(cfg: &SynthConfig) -> Result<(Synthesized, Files), SynthEr
     let out = &mut files;
     let mut laps = crate::timings::Laps::after(Vec::new());
     let origin = LatLon::new(cfg.lat, cfg.lon);
-    let world = World::generate_town(cfg.seed, cfg.size_m, cfg.cell_m, cfg.town);
+    let world =
+        World::generate_town(cfg.seed, cfg.size_m, cfg.cell_m, cfg.town).with_relief(cfg.relief_m);
     laps.lap("world");
     let (uav_deg, sat_deg) = look::sun_angles(cfg);
     let sat_sun = light::sun(sat_deg[0], sat_deg[1]);
@@ -292,7 +310,7 @@ pub fn generate_files(cfg: &SynthConfig) -> Result<(Synthesized, Files), SynthEr
     let (frames, truth, mut thumbs) = uav_frames(&world, &cameras, cfg, (origin, uav_deg), out)?;
     laps.lap("UAV frames");
 
-    let look = look_centroid(&cameras);
+    let look = look_centroid(&world, &cameras);
     let own: Vec<(String, LatLon)> = tiles
         .iter()
         .filter(|t| !t.id.starts_with('d'))
@@ -305,6 +323,7 @@ pub fn generate_files(cfg: &SynthConfig) -> Result<(Synthesized, Files), SynthEr
         video: None,
         camera: Some(crate::scene::Camera {
             hfov_deg: Some(cfg.hfov_deg),
+            distortion: cfg.distortion,
         }),
         gallery: Gallery::Tiles { tiles },
         ground_truth: Some(GroundTruth {
@@ -625,8 +644,9 @@ fn trajectory(w: &World, cfg: &SynthConfig) -> Vec<Camera> {
     let n = cfg.frames;
     let lerp = |a: f64, b: f64, s: f64| a + (b - a) * s;
     let r = |k: i64| noise::hash(cfg.seed ^ 0x7a7, k, 0);
-    let cam = |c: Vec3, h: f64, p: f64| {
-        Camera::new(
+    let cam = |c: Vec3, h: f64, p: f64| Camera {
+        radial: cfg.distortion.unwrap_or_default(),
+        ..Camera::new(
             cfg.width,
             cfg.height,
             cfg.hfov_deg,
@@ -657,7 +677,7 @@ fn trajectory(w: &World, cfg: &SynthConfig) -> Vec<Camera> {
                     let c = [
                         target.0 + radius * ang.sin(),
                         target.1 + radius * ang.cos(),
-                        alt,
+                        alt + w.ground(target.0, target.1),
                     ];
                     let (dx, dy) = (target.0 - c[0], target.1 - c[1]);
                     let pitch = (alt - target.2 / 2.0)
@@ -694,20 +714,30 @@ fn trajectory(w: &World, cfg: &SynthConfig) -> Vec<Camera> {
                 .map(|(k, &(x, y, h))| {
                     let alt =
                         lerp(cfg.alt_start_m, cfg.alt_end_m, k as f64 / (n - 1) as f64).min(220.0);
-                    cam([x - mx - back.0, y - my - back.1, alt], h, pitch)
+                    let (x, y) = (x - mx - back.0, y - my - back.1);
+                    cam([x, y, alt + w.ground(0.0, 0.0)], h, pitch)
                 })
                 .collect()
         }
     }
 }
 
-/// Mean ground point (z = 0) of the frames' optical axes.
-fn look_centroid(cams: &[Camera]) -> [f64; 2] {
+/// Mean ground point of the frames' optical axes (on the terrain, by a few fixed-point steps).
+fn look_centroid(w: &World, cams: &[Camera]) -> [f64; 2] {
     let mut s = [0.0, 0.0];
     for c in cams {
-        let t = c.center[2] / (-c.forward[2]).max(1e-3);
-        s[0] += c.center[0] + c.forward[0] * t;
-        s[1] += c.center[1] + c.forward[1] * t;
+        let mut g = 0.0;
+        let mut p = [c.center[0], c.center[1]];
+        for _ in 0..4 {
+            let t = (c.center[2] - g) / (-c.forward[2]).max(1e-3);
+            p = [
+                c.center[0] + c.forward[0] * t,
+                c.center[1] + c.forward[1] * t,
+            ];
+            g = w.ground(p[0], p[1]);
+        }
+        s[0] += p[0];
+        s[1] += p[1];
     }
     s.map(|v| v / cams.len() as f64)
 }

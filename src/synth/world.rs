@@ -70,8 +70,35 @@ pub struct World {
     /// suburb, the period of the grid before its streets are warped).
     pub pitch_m: (f64, f64),
     pub town: Town,
-    /// Centre (x, y) and height of every building.
+    /// Centre (x, y) and height above its ground of every building.
     pub building_tops: Vec<(f64, f64, f64)>,
+    /// The terrain's hill and valley ([`World::with_relief`]); flat when `None`.
+    pub relief: Option<Relief>,
+}
+
+/// A smooth terrain: a Gaussian hill and a Gaussian valley of `height_m / 2` each, `SPACING_M`
+/// apart about the world's centre along a seeded direction, their width `SIGMA_M`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Relief {
+    pub height_m: f64,
+    /// The hill's direction from the centre (rad); the valley is opposite.
+    pub angle: f64,
+}
+
+impl Relief {
+    const SPACING_M: f64 = 320.0;
+    const SIGMA_M: f64 = 130.0;
+
+    /// The terrain's height at (x, y).
+    pub fn height(&self, x: f64, y: f64) -> f64 {
+        let (c, s) = (self.angle.cos(), self.angle.sin());
+        let d = Relief::SPACING_M / 2.0;
+        let bump = |cx: f64, cy: f64| {
+            let r2 = (x - cx).powi(2) + (y - cy).powi(2);
+            (-r2 / (2.0 * Relief::SIGMA_M * Relief::SIGMA_M)).exp()
+        };
+        self.height_m / 2.0 * (bump(d * c, d * s) - bump(-d * c, -d * s))
+    }
 }
 
 /// The layout drawn once from the seed.
@@ -132,6 +159,7 @@ impl World {
             pitch_m: lay.spacing,
             town,
             building_tops: Vec::new(),
+            relief: None,
         };
         let mut ids = std::collections::HashMap::new();
         for j in 0..n {
@@ -180,6 +208,33 @@ impl World {
             })
             .collect();
         w
+    }
+
+    /// The world set on a terrain of `height_m` relief (a hill and a valley, seeded direction):
+    /// every cell raised by the terrain beneath it.
+    pub fn with_relief(mut self, height_m: f64) -> World {
+        if height_m <= 0.0 {
+            return self;
+        }
+        let relief = Relief {
+            height_m,
+            angle: std::f64::consts::TAU * hash(self.seed ^ 0x7e22, 1, 0),
+        };
+        let (n, half) = (self.n, self.size_m() / 2.0);
+        for j in 0..n {
+            let y = half - (j as f64 + 0.5) * self.cell_m;
+            for i in 0..n {
+                let x = (i as f64 + 0.5) * self.cell_m - half;
+                self.height[j * n + i] += relief.height(x, y) as f32;
+            }
+        }
+        self.relief = Some(relief);
+        self
+    }
+
+    /// The ground's height (the terrain without buildings) at (x, y).
+    pub fn ground(&self, x: f64, y: f64) -> f64 {
+        self.relief.map_or(0.0, |r| r.height(x, y))
     }
 
     /// Side length in metres.

@@ -167,11 +167,7 @@ fn flat_ground() -> uavloc::reconstruct::Reconstruction {
                 r,
                 t: Vector3::new(5.0 * f64::from(i) - 8.0, -30.0, 30.0),
             }),
-            intrinsics: Intrinsics {
-                f: 50.0,
-                cx: 28.0,
-                cy: 28.0,
-            },
+            intrinsics: Intrinsics::pinhole(50.0, 28.0, 28.0),
             width: 56,
             height: 56,
             error: None,
@@ -239,6 +235,7 @@ pub fn evidence_case(o: &uavloc::localize::LocalizeOptions) -> EvidenceCase {
         frames: (0..4).map(|k| noise(10 + k)).collect(),
         names: (0..4).map(|k| format!("f{k}.png")).collect(),
         hfov_deg: None,
+        distortion: None,
     };
     EvidenceCase {
         rec,

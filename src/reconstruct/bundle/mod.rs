@@ -1,8 +1,9 @@
 //! Sparse bundle adjustment: Levenberg–Marquardt over camera poses, 3-D points and optionally the
-//! shared focal length, with the Schur complement on the 3×3 point blocks, analytic Jacobians and
-//! a robust loss applied through IRLS weights (no second-order loss correction).
+//! shared focal length and radial distortion (`k1`, `k2`), with the Schur complement on the 3×3
+//! point blocks, analytic Jacobians and a robust loss applied through IRLS weights (no
+//! second-order loss correction).
 //!
-//! The reduced camera system (6 parameters per free camera, plus the focal length) is dense and
+//! The reduced camera system (6 parameters per free camera, plus the intrinsics) is dense and
 //! solved by Cholesky, falling back to LU and then to more damping. Damping is Marquardt's
 //! (scaled by the clamped diagonal of JᵀJ) with Nielsen's update of λ.
 //!
@@ -15,7 +16,8 @@
 use std::fmt;
 
 use nalgebra::{
-    DMatrix, DVector, Matrix2x3, Matrix2x6, Matrix3, Matrix6, Matrix6x3, Vector2, Vector3, Vector6,
+    DMatrix, DVector, Matrix2, Matrix2x3, Matrix2x6, Matrix3, Matrix6, Matrix6x3, Vector2, Vector3,
+    Vector6,
 };
 
 use super::pose::{Intrinsics, Pose};
@@ -90,6 +92,8 @@ pub struct BundleOptions {
     pub loss: RobustLoss,
     /// Also refine the shared focal length (the principal point stays fixed).
     pub refine_focal: bool,
+    /// Also refine the shared radial distortion `k1`, `k2`.
+    pub refine_distortion: bool,
     /// Cameras held constant (the gauge); must not be empty.
     pub fixed_cameras: Vec<usize>,
     /// Stop when an accepted step lowers the robust cost by less than this fraction.
@@ -97,13 +101,14 @@ pub struct BundleOptions {
 }
 
 impl Default for BundleOptions {
-    /// 50 iterations, Cauchy loss at 2 px, focal fixed, camera 0 fixed, tolerance 1e-6.
+    /// 50 iterations, Cauchy loss at 2 px, intrinsics fixed, camera 0 fixed, tolerance 1e-6.
     fn default() -> Self {
         BundleOptions {
             max_iterations: 50,
             loss_px: 2.0,
             loss: RobustLoss::Cauchy,
             refine_focal: false,
+            refine_distortion: false,
             fixed_cameras: vec![0],
             function_tolerance: 1e-6,
         }
@@ -197,7 +202,8 @@ pub fn residuals_px(
         .collect()
 }
 
-/// Refines `poses`, `points` and (with `refine_focal`) `intr.f` in place to minimise the robust
+/// Refines `poses`, `points` and (with `refine_focal`, `refine_distortion`) `intr.f` and
+/// `intr.radial` in place to minimise the robust
 /// reprojection error of `obs`. Observations behind their camera and points seen by fewer than
 /// two cameras are left out of an iteration (such points are not moved). The inputs are only
 /// modified when the result is `Ok`.
@@ -213,7 +219,7 @@ pub fn bundle_adjust(
     let mut state = State {
         poses: poses.to_vec(),
         points: points.to_vec(),
-        f: intr.f,
+        intr: *intr,
     };
     let mut active = Active::new(&state, obs, &layout);
     if active.count == 0 {
@@ -222,7 +228,6 @@ pub fn bundle_adjust(
     let problem = Problem {
         obs,
         layout: &layout,
-        intr: *intr,
         loss: opts.loss,
         scale: opts.loss_px,
     };
@@ -273,7 +278,7 @@ pub fn bundle_adjust(
     }
     poses.copy_from_slice(&state.poses);
     points.copy_from_slice(&state.points);
-    intr.f = state.f;
+    *intr = state.intr;
     Ok(BundleReport {
         iterations,
         initial_rmse_px,
@@ -302,7 +307,8 @@ fn validate(
     if obs.is_empty() {
         return Err(BundleError::NoObservations);
     }
-    if !(intr.f > 0.0 && intr.f.is_finite() && intr.cx.is_finite() && intr.cy.is_finite()) {
+    let finite = [intr.cx, intr.cy, intr.radial.k1, intr.radial.k2];
+    if !(intr.f > 0.0 && intr.f.is_finite() && finite.iter().all(|v| v.is_finite())) {
         return Err(BundleError::InvalidIntrinsics);
     }
     if !(opts.loss_px > 0.0 && opts.loss_px.is_finite()) {

@@ -7,7 +7,7 @@ use super::*;
 pub(super) struct State {
     pub(super) poses: Vec<Pose>,
     pub(super) points: Vec<Vector3<f64>>,
-    pub(super) f: f64,
+    pub(super) intr: Intrinsics,
 }
 
 /// Static structure of the problem: parameter slots and observations grouped by point.
@@ -16,8 +16,8 @@ pub(super) struct Layout {
     pub(super) slot: Vec<Option<usize>>,
     /// Number of free cameras.
     pub(super) n_free: usize,
-    /// Index of the focal parameter in the reduced system.
-    pub(super) focal: Option<usize>,
+    /// Index in the reduced system of each intrinsic parameter `[f, k1, k2]` that is refined.
+    pub(super) intr_slot: [Option<usize>; 3],
     /// Size of the reduced (camera) system.
     pub(super) dim: usize,
     /// CSR over points into `order`.
@@ -50,8 +50,17 @@ impl Layout {
             *s = n_free;
             n_free += 1;
         }
-        let focal = opts.refine_focal.then_some(6 * n_free);
-        let dim = 6 * n_free + usize::from(opts.refine_focal);
+        let refined = [
+            opts.refine_focal,
+            opts.refine_distortion,
+            opts.refine_distortion,
+        ];
+        let mut intr_slot = [None; 3];
+        let mut dim = 6 * n_free;
+        for (slot, _) in intr_slot.iter_mut().zip(refined).filter(|x| x.1) {
+            *slot = Some(dim);
+            dim += 1;
+        }
         let mut order: Vec<usize> = (0..obs.len()).collect();
         order.sort_unstable_by_key(|&i| (obs[i].point, obs[i].camera, i));
         let mut point_start = vec![0; n_points + 1];
@@ -80,7 +89,7 @@ impl Layout {
         Layout {
             slot,
             n_free,
-            focal,
+            intr_slot,
             dim,
             point_start,
             order,
@@ -93,6 +102,15 @@ impl Layout {
 
     pub(super) fn point_obs(&self, p: usize) -> &[usize] {
         &self.order[self.point_start[p]..self.point_start[p + 1]]
+    }
+
+    /// (parameter in `[f, k1, k2]`, index in the reduced system) of each refined intrinsic.
+    pub(super) fn intr_params(&self) -> impl Iterator<Item = (usize, usize)> + '_ {
+        (0..3).filter_map(|q| self.intr_slot[q].map(|i| (q, i)))
+    }
+
+    fn refines_intrinsics(&self) -> bool {
+        self.intr_slot.iter().any(Option::is_some)
     }
 }
 
@@ -153,21 +171,22 @@ impl Active {
     }
 }
 
-/// Gauss–Newton normal equations (IRLS-weighted) at one estimate, split into camera, focal and
-/// point blocks. Camera parameters are `[dw, dt]` (see `Pose::retract`).
+/// Gauss–Newton normal equations (IRLS-weighted) at one estimate, split into camera, intrinsic
+/// and point blocks. Camera parameters are `[dw, dt]` (see `Pose::retract`), intrinsic ones
+/// `[f, k1, k2]` (columns of parameters not refined are zero).
 pub(super) struct Normal {
     pub(super) u: Vec<Matrix6<f64>>,
     pub(super) gc: Vec<Vector6<f64>>,
-    /// Camera–focal coupling per free camera.
-    pub(super) ucf: Vec<Vector6<f64>>,
-    pub(super) uff: f64,
-    pub(super) gf: f64,
+    /// Camera–intrinsic coupling per free camera.
+    pub(super) ucf: Vec<Matrix6x3<f64>>,
+    pub(super) uff: Matrix3<f64>,
+    pub(super) gf: Vector3<f64>,
     pub(super) v: Vec<Matrix3<f64>>,
     pub(super) gp: Vec<Vector3<f64>>,
     /// Camera–point coupling per entry.
     pub(super) w: Vec<Matrix6x3<f64>>,
-    /// Focal–point coupling per point.
-    pub(super) wf: Vec<Vector3<f64>>,
+    /// Point–intrinsic coupling per point.
+    pub(super) wf: Vec<Matrix3<f64>>,
     /// Basis change of the scale-gauge camera (last column zero), when there is one.
     pub(super) gauge_basis: Option<(usize, Matrix6<f64>)>,
     /// Robust cost `½ Σ ρ` at this estimate.
@@ -180,13 +199,13 @@ impl Normal {
         Normal {
             u: vec![Matrix6::zeros(); l.n_free],
             gc: vec![Vector6::zeros(); l.n_free],
-            ucf: vec![Vector6::zeros(); l.n_free],
-            uff: 0.0,
-            gf: 0.0,
+            ucf: vec![Matrix6x3::zeros(); l.n_free],
+            uff: Matrix3::zeros(),
+            gf: Vector3::zeros(),
             v: vec![Matrix3::zeros(); n_points],
             gp: vec![Vector3::zeros(); n_points],
             w: vec![Matrix6x3::zeros(); l.entry_slot.len()],
-            wf: vec![Vector3::zeros(); n_points],
+            wf: vec![Matrix3::zeros(); n_points],
             gauge_basis: None,
             cost: 0.0,
         }
@@ -195,7 +214,7 @@ impl Normal {
 
 /// A Levenberg–Marquardt step.
 pub(super) struct Step {
-    /// Camera and focal update in the reduced-system coordinates.
+    /// Camera and intrinsic update in the reduced-system coordinates.
     pub(super) dc: DVector<f64>,
     pub(super) dp: Vec<Vector3<f64>>,
     /// Cost decrease predicted by the linear model.
@@ -206,7 +225,6 @@ pub(super) struct Step {
 pub(super) struct Problem<'a> {
     pub(super) obs: &'a [Observation],
     pub(super) layout: &'a Layout,
-    pub(super) intr: Intrinsics,
     pub(super) loss: RobustLoss,
     pub(super) scale: f64,
 }
@@ -215,7 +233,7 @@ impl Problem<'_> {
     /// Robust cost of the active observations; infinite if any of them is behind its camera or
     /// the focal length is not positive.
     pub(super) fn cost(&self, st: &State, act: &Active) -> f64 {
-        if st.f.is_nan() || st.f <= 0.0 {
+        if st.intr.f.is_nan() || st.intr.f <= 0.0 {
             return f64::INFINITY;
         }
         let mut cost = 0.0;
@@ -230,17 +248,10 @@ impl Problem<'_> {
             if xc.z <= MIN_DEPTH {
                 return f64::INFINITY;
             }
-            let r = self.pixel(st.f, &xc) - o.uv;
+            let r = st.intr.pixel(&xc) - o.uv;
             cost += 0.5 * self.loss.eval(r.norm_squared(), self.scale).0;
         }
         cost
-    }
-
-    pub(super) fn pixel(&self, f: f64, xc: &Vector3<f64>) -> Vector2<f64> {
-        Vector2::new(
-            self.intr.cx + f * xc.x / xc.z,
-            self.intr.cy + f * xc.y / xc.z,
-        )
     }
 
     /// Fills `n` (allocated by [`Normal::new`]) with the normal equations at `st`.
@@ -248,15 +259,15 @@ impl Problem<'_> {
         let l = self.layout;
         n.u.fill(Matrix6::zeros());
         n.gc.fill(Vector6::zeros());
-        n.ucf.fill(Vector6::zeros());
-        (n.uff, n.gf, n.cost) = (0.0, 0.0, 0.0);
+        n.ucf.fill(Matrix6x3::zeros());
+        (n.uff, n.gf, n.cost) = (Matrix3::zeros(), Vector3::zeros(), 0.0);
         n.gauge_basis = l
             .scale_gauge
             .and_then(|(s, c0)| gauge_basis(st, l, s, &c0).map(|q| (s, q)));
         // Point by point, observations in (camera, index) order: the sums do not depend on
         // the order of `obs`. Blocks of inactive points are left stale and never read.
         for p in (0..st.points.len()).filter(|&p| act.point[p]) {
-            (n.v[p], n.gp[p], n.wf[p]) = (Matrix3::zeros(), Vector3::zeros(), Vector3::zeros());
+            (n.v[p], n.gp[p], n.wf[p]) = (Matrix3::zeros(), Vector3::zeros(), Matrix3::zeros());
             n.w[l.entry_start[p]..l.entry_start[p + 1]].fill(Matrix6x3::zeros());
             for &i in l.point_obs(p).iter().filter(|&&i| act.used[i]) {
                 self.add_observation(st, i, n);
@@ -271,20 +282,19 @@ impl Problem<'_> {
         let pose = &st.poses[o.camera];
         let rx = pose.r * st.points[o.point];
         let xc = rx + pose.t;
-        let (iz, f) = (1.0 / xc.z, st.f);
-        let proj = Vector2::new(xc.x * iz, xc.y * iz);
-        let r = self.pixel(f, &xc) - o.uv;
+        let r = st.intr.pixel(&xc) - o.uv;
         let (rho, w) = self.loss.eval(r.norm_squared(), self.scale);
         n.cost += 0.5 * rho;
-        let a = Matrix2x3::new(f * iz, 0.0, -f * proj.x * iz, 0.0, f * iz, -f * proj.y * iz);
+        let (a, ji) = jacobians(&st.intr, &xc, &l.intr_slot);
         let jp = a * pose.r;
         let jpw = jp.transpose() * w;
         n.v[o.point] += jpw * jp;
         n.gp[o.point] += jpw * r;
-        if self.layout.focal.is_some() {
-            n.uff += w * proj.norm_squared();
-            n.gf += w * proj.dot(&r);
-            n.wf[o.point] += jpw * proj;
+        let intrinsics = l.refines_intrinsics();
+        if intrinsics {
+            n.uff += ji.transpose() * ji * w;
+            n.gf += ji.transpose() * r * w;
+            n.wf[o.point] += jpw * ji;
         }
         let (Some(s), Some(e)) = (l.slot[o.camera], l.obs_entry[i]) else {
             return;
@@ -302,8 +312,8 @@ impl Problem<'_> {
         n.u[s] += jcw * jc;
         n.gc[s] += jcw * r;
         n.w[e] += jcw * jp;
-        if self.layout.focal.is_some() {
-            n.ucf[s] += jcw * proj;
+        if intrinsics {
+            n.ucf[s] += jcw * ji;
         }
     }
 
@@ -320,13 +330,17 @@ impl Problem<'_> {
             }
             s.fixed_view_mut::<6, 6>(6 * c, 6 * c).copy_from(&u);
             b.fixed_rows_mut::<6>(6 * c).copy_from(&(-n.gc[c]));
-            if let Some(fi) = l.focal {
-                s.fixed_view_mut::<6, 1>(6 * c, fi).copy_from(&n.ucf[c]);
+            for (q, fi) in l.intr_params() {
+                s.fixed_view_mut::<6, 1>(6 * c, fi)
+                    .copy_from(&n.ucf[c].column(q));
             }
         }
-        if let Some(fi) = l.focal {
-            s[(fi, fi)] = n.uff + lambda * damping(n.uff);
-            b[fi] = -n.gf;
+        for (q, fi) in l.intr_params() {
+            for (q2, fi2) in l.intr_params() {
+                s[(fi, fi2)] = n.uff[(q, q2)];
+            }
+            s[(fi, fi)] += lambda * damping(n.uff[(q, q)]);
+            b[fi] = -n.gf[q];
         }
         let vinv = self.eliminate_points(n, act, lambda, &mut s, &mut b);
         for i in 0..l.dim {
@@ -353,9 +367,10 @@ impl Problem<'_> {
                 predicted += d[k] * (dk * d[k] - n.gc[c][k]);
             }
         }
-        let df = l.focal.map_or(0.0, |fi| dc[fi]);
-        if l.focal.is_some() {
-            predicted += df * (lambda * damping(n.uff) * df - n.gf);
+        let mut df = Vector3::zeros();
+        for (q, fi) in l.intr_params() {
+            df[q] = dc[fi];
+            predicted += df[q] * (lambda * damping(n.uff[(q, q)]) * df[q] - n.gf[q]);
         }
         let mut dp = vec![Vector3::zeros(); n.v.len()];
         for (p, vi) in vinv.iter().enumerate() {
@@ -410,14 +425,17 @@ impl Problem<'_> {
                     let mut blk = s.fixed_view_mut::<6, 6>(ce, c2);
                     blk -= t * n.w[e2].transpose();
                 }
-                if let Some(fi) = l.focal {
+                for (q, fi) in l.intr_params() {
                     let mut col = s.fixed_view_mut::<6, 1>(ce, fi);
-                    col -= n.w[e] * vf;
+                    col -= n.w[e] * vf.column(q);
                 }
             }
-            if let Some(fi) = l.focal {
-                s[(fi, fi)] -= n.wf[p].dot(&vf);
-                b[fi] += vf.dot(&n.gp[p]);
+            let (wvw, wvg) = (n.wf[p].transpose() * vf, vf.transpose() * n.gp[p]);
+            for (q, fi) in l.intr_params() {
+                for (q2, fi2) in l.intr_params() {
+                    s[(fi, fi2)] -= wvw[(q, q2)];
+                }
+                b[fi] += wvg[q];
             }
         }
         vinv
@@ -428,7 +446,7 @@ impl Problem<'_> {
         let l = self.layout;
         out.poses.copy_from_slice(&st.poses);
         out.points.copy_from_slice(&st.points);
-        out.f = st.f;
+        out.intr = st.intr;
         for (pose, s) in out.poses.iter_mut().zip(&l.slot) {
             let Some(s) = *s else { continue };
             let mut d: Vector6<f64> = step.dc.fixed_rows::<6>(6 * s).into_owned();
@@ -445,10 +463,39 @@ impl Problem<'_> {
         for (x, d) in out.points.iter_mut().zip(&step.dp) {
             *x += d;
         }
-        if let Some(fi) = l.focal {
-            out.f += step.dc[fi];
+        for (q, fi) in l.intr_params() {
+            let d = step.dc[fi];
+            match q {
+                0 => out.intr.f += d,
+                1 => out.intr.radial.k1 += d,
+                _ => out.intr.radial.k2 += d,
+            }
         }
     }
+}
+
+/// The pixel's Jacobians at camera point `xc`: by `xc`, and by the intrinsics `[f, k1, k2]`
+/// (zero columns for those not in `refined`). With `p = xc/z` and `d = 1 + k1 r² + k2 r⁴` the
+/// pixel is `c + f d p`, so `∂/∂p = f (d I + 2 (k1 + 2 k2 r²) p pᵀ)`.
+fn jacobians(
+    intr: &Intrinsics,
+    xc: &Vector3<f64>,
+    refined: &[Option<usize>; 3],
+) -> (Matrix2x3<f64>, Matrix2x3<f64>) {
+    let iz = 1.0 / xc.z;
+    let p = Vector2::new(xc.x * iz, xc.y * iz);
+    let (f, k) = (intr.f, intr.radial);
+    let r2 = p.norm_squared();
+    let d = k.factor(r2);
+    let m = Matrix2::identity() * d + p * p.transpose() * (2.0 * (k.k1 + 2.0 * k.k2 * r2));
+    let dp = Matrix2x3::new(iz, 0.0, -p.x * iz, 0.0, iz, -p.y * iz);
+    let mut ji = Matrix2x3::from_columns(&[p * d, p * (f * r2), p * (f * r2 * r2)]);
+    for (q, slot) in refined.iter().enumerate() {
+        if slot.is_none() {
+            ji.column_mut(q).fill(0.0);
+        }
+    }
+    (m * dp * f, ji)
 }
 
 /// Marquardt scaling of a diagonal entry.

@@ -1,4 +1,4 @@
-use super::super::pose::{exp_so3, rotation_angle_deg};
+use super::super::pose::{Radial, exp_so3, rotation_angle_deg};
 use super::*;
 use nalgebra::{Matrix3, Vector3};
 use rand::{Rng, SeedableRng};
@@ -46,11 +46,7 @@ fn scene(
     seed: u64,
 ) -> Scene {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let intr = Intrinsics {
-        f: 800.0,
-        cx: 640.0,
-        cy: 480.0,
-    };
+    let intr = Intrinsics::pinhole(800.0, 640.0, 480.0);
     let poses: Vec<Pose> = (0..n_cams)
         .map(|i| {
             let a = std::f64::consts::TAU * i as f64 / n_cams as f64;
@@ -216,6 +212,82 @@ fn refines_focal() {
     );
     assert!((intr.f / s.intr.f - 1.0).abs() < 0.01, "focal {}", intr.f);
     assert!(rmse < 0.7 && centre < 0.005 * EXTENT && rot < 0.1);
+}
+
+/// The scene seen through a lens with distortion `radial` (each observation keeps its noise and
+/// outlier offset).
+fn distorted(s: &Scene, radial: Radial) -> Scene {
+    let lens = Intrinsics { radial, ..s.intr };
+    let obs = s
+        .obs
+        .iter()
+        .map(|o| {
+            let xc = s.poses[o.camera].apply(&s.points[o.point]);
+            let offset = o.uv - s.intr.project(&xc).expect("in front");
+            Observation {
+                uv: lens.project(&xc).expect("in front") + offset,
+                ..*o
+            }
+        })
+        .collect();
+    Scene {
+        poses: s.poses.clone(),
+        points: s.points.clone(),
+        intr: lens,
+        obs,
+        outlier: s.outlier.clone(),
+    }
+}
+
+#[test]
+fn refines_focal_and_distortion() {
+    let truth = Radial {
+        k1: -0.12,
+        k2: 0.05,
+    };
+    let s = distorted(&scene(16, 2000, Some(12), 0.5, 0.05, 3), truth);
+    let (mut poses, mut points) = perturb(&s, 4);
+    let mut intr = Intrinsics::pinhole(s.intr.f * 1.05, s.intr.cx, s.intr.cy);
+    let opts = BundleOptions {
+        refine_focal: true,
+        refine_distortion: true,
+        ..BundleOptions::default()
+    };
+    let rep = bundle_adjust(&mut poses, &mut points, &mut intr, &s.obs, &opts).expect("ok");
+    let (centre, rot) = pose_errors(&poses, &s.poses);
+    let rmse = inlier_rmse(&s, &poses, &points, &intr);
+    // The lens as the pixels see it: the displacement at each radius the points are seen at.
+    let shift = |i: &Intrinsics, r: f64| i.f * r * (i.radial.factor(r * r) - 1.0);
+    let worst = (1..=10)
+        .map(|k| 0.04 * f64::from(k))
+        .map(|r| (shift(&intr, r) - shift(&s.intr, r)).abs())
+        .fold(0.0, f64::max);
+    eprintln!(
+        "{rep:?} f {:.2} {:?} rmse {rmse:.4} centre {:.5} rot {rot:.4} lens within {worst:.3} px",
+        intr.f,
+        intr.radial,
+        centre / EXTENT
+    );
+    assert!((intr.f / s.intr.f - 1.0).abs() < 0.01, "focal {}", intr.f);
+    assert!(
+        (intr.radial.k1 - truth.k1).abs() < 0.02,
+        "{:?}",
+        intr.radial
+    );
+    assert!(worst < 0.2, "distortion off by {worst} px");
+    assert!(rmse < 0.7 && centre < 0.005 * EXTENT && rot < 0.1);
+    // Without the distortion in the model the same data fit worse (the points are seen within
+    // r = 0.4, where the focal length absorbs most of the lens: 0.84 px against 0.66 px).
+    let (mut poses, mut points) = perturb(&s, 4);
+    let mut pinhole = Intrinsics::pinhole(s.intr.f * 1.05, s.intr.cx, s.intr.cy);
+    let opts = BundleOptions {
+        refine_distortion: false,
+        ..opts
+    };
+    bundle_adjust(&mut poses, &mut points, &mut pinhole, &s.obs, &opts).expect("ok");
+    let rmse_pinhole = inlier_rmse(&s, &poses, &points, &pinhole);
+    eprintln!("pinhole model: rmse {rmse_pinhole:.4}");
+    assert!(rmse_pinhole > 1.2 * rmse, "{rmse_pinhole} against {rmse}");
 }
 
 #[test]

@@ -269,14 +269,10 @@ fn zncc_rows(
     }
 }
 
-/// Depth-map intrinsics at `scale`.
+/// Depth-map intrinsics at `scale` (of an undistorted image).
 pub(super) fn scaled(intr: &Intrinsics, scale: u32) -> Intrinsics {
     let s = f64::from(scale.max(1));
-    Intrinsics {
-        f: intr.f / s,
-        cx: intr.cx / s,
-        cy: intr.cy / s,
-    }
+    Intrinsics::pinhole(intr.f / s, intr.cx / s, intr.cy / s)
 }
 
 /// Winner-take-all state over a sweep: best score and step, and the scores of the steps on

@@ -112,11 +112,7 @@ impl Scene {
         let down = fwd.cross(&right);
         let r = Matrix3::from_rows(&[right.transpose(), down.transpose(), fwd.transpose()]);
         let pose = Pose::from_center(r, c);
-        let intr = Intrinsics {
-            f,
-            cx: f64::from(w) / 2.0,
-            cy: f64::from(h) / 2.0,
-        };
+        let intr = Intrinsics::pinhole(f, f64::from(w) / 2.0, f64::from(h) / 2.0);
         let rt = r.transpose();
         let img = RgbImage::from_fn(w, h, |i, j| {
             let mut acc = [0.0; 3];
@@ -281,11 +277,7 @@ fn degenerate_input_gives_empty_output() {
     assert!(densify(&[], &opts).is_empty());
     assert!(neighbours(&[], 3).is_empty());
     let tiny = RgbImage::new(0, 0);
-    let intr = Intrinsics {
-        f: 100.0,
-        cx: 0.0,
-        cy: 0.0,
-    };
+    let intr = Intrinsics::pinhole(100.0, 0.0, 0.0);
     let v = |range| DenseView {
         rgb: &tiny,
         pose: Pose::identity(),
