@@ -1,10 +1,11 @@
 //! `uavloc bench`: the benchmark suites. The standard suite is generated here (and cached): 24
 //! synthetic scenes across seeds, trajectory kinds, altitudes and latitudes; each is
 //! reconstructed once and localized under the method (or every variant of the ablation). The
-//! appearance suite ([`appearance`]) puts the gap between gallery and clip on the same machinery;
-//! [`report`] prints and writes both.
+//! appearance suite ([`appearance`]) puts the gap between gallery and clip on the same machinery,
+//! the photo suite ([`photo`]) real orthophotos; [`report`] prints and writes them.
 
 pub mod appearance;
+pub mod photo;
 pub mod real;
 pub mod report;
 
@@ -24,6 +25,15 @@ pub const SITES: [(f64, f64); 6] = [
     (0.2, -78.5),
     (-45.0, 170.0),
 ];
+
+/// The suites generated as synthetic scenes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Generated {
+    Standard,
+    Appearance,
+    /// Worlds textured with real orthophotos ([`photo`]).
+    Photo,
+}
 
 /// The standard suite's scene configs.
 pub fn standard_suite() -> Vec<SynthConfig> {

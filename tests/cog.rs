@@ -5,9 +5,9 @@
 //! ranges is refused with a message saying so.
 #![cfg(not(target_arch = "wasm32"))]
 
+mod http_fixture;
+
 use serde_json::Value;
-use std::io::{BufRead, BufReader, Write};
-use std::net::TcpListener;
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -32,45 +32,28 @@ fn serve() -> (String, Arc<AtomicU64>) {
     let data = bytes();
     let sent = Arc::new(AtomicU64::new(0));
     let count = sent.clone();
-    let listener = TcpListener::bind("127.0.0.1:0").unwrap();
-    let port = listener.local_addr().unwrap().port();
-    std::thread::spawn(move || {
-        for stream in listener.incoming() {
-            let Ok(mut stream) = stream else { continue };
-            let mut reader = BufReader::new(stream.try_clone().unwrap());
-            let mut line = String::new();
-            reader.read_line(&mut line).unwrap();
-            let mut range = None;
-            loop {
-                let mut header = String::new();
-                if reader.read_line(&mut header).unwrap() <= 2 {
-                    break;
-                }
-                if let Some(v) = header.to_ascii_lowercase().strip_prefix("range: bytes=") {
-                    let (a, b) = v.trim().split_once('-').unwrap();
-                    range = Some((a.parse::<usize>().unwrap(), b.parse::<usize>().unwrap()));
-                }
+    let base = http_fixture::serve(move |r| {
+        let range = r.headers.get("range").and_then(|v| {
+            let (a, b) = v.strip_prefix("bytes=")?.split_once('-')?;
+            Some((a.parse::<usize>().ok()?, b.parse::<usize>().ok()?))
+        });
+        let (status, body, headers) = match range {
+            Some((a, b)) if r.target.contains("/cog.tif") => {
+                let b = b.min(data.len() - 1);
+                let extra = format!("Content-Range: bytes {a}-{b}/{}", data.len());
+                ("206 Partial Content", &data[a..=b], vec![extra])
             }
-            let ranged = line.contains("/cog.tif");
-            let (status, body, extra) = match range {
-                Some((a, b)) if ranged => {
-                    let b = b.min(data.len() - 1);
-                    let extra = format!("Content-Range: bytes {a}-{b}/{}\r\n", data.len());
-                    ("206 Partial Content", &data[a..=b], extra)
-                }
-                _ => ("200 OK", &data[..], String::new()),
-            };
-            count.fetch_add(body.len() as u64, Ordering::SeqCst);
-            let head = format!(
-                "HTTP/1.1 {status}\r\nContent-Type: image/tiff\r\n{extra}Content-Length: {}\r\nConnection: close\r\n\r\n",
-                body.len()
-            );
-            let _ = stream
-                .write_all(head.as_bytes())
-                .and_then(|_| stream.write_all(body));
+            _ => ("200 OK", &data[..], Vec::new()),
+        };
+        count.fetch_add(body.len() as u64, Ordering::SeqCst);
+        http_fixture::Response {
+            status,
+            content_type: "image/tiff",
+            headers,
+            body: body.to_vec(),
         }
     });
-    (format!("http://127.0.0.1:{port}"), sent)
+    (base, sent)
 }
 
 fn gdal() -> Value {

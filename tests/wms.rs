@@ -4,9 +4,9 @@
 //! EPSG:3857 by reading the request's BBOX back into a ground footprint (its own arithmetic, not
 //! the client's), XML exceptions for unknown layers, and half-size pictures for a `small` layer.
 
+mod http_fixture;
+
 use std::collections::HashMap;
-use std::io::{BufRead, BufReader, Write};
-use std::net::TcpListener;
 use std::path::Path;
 use uavloc::geo::{self, LatLon};
 use uavloc::localize::LocalizeOptions;
@@ -73,61 +73,45 @@ fn picture(ortho: &geotiff::Ortho, fp: &Footprint) -> image::RgbImage {
 
 /// Serves GetMap over `ortho` on a free port until the test ends; returns its endpoint.
 fn serve(ortho: geotiff::Ortho) -> String {
-    let listener = TcpListener::bind("127.0.0.1:0").unwrap();
-    let port = listener.local_addr().unwrap().port();
-    std::thread::spawn(move || {
-        for stream in listener.incoming() {
-            let Ok(mut stream) = stream else { continue };
-            let mut line = String::new();
-            let mut reader = BufReader::new(stream.try_clone().unwrap());
-            reader.read_line(&mut line).unwrap();
-            loop {
-                let mut header = String::new();
-                if reader.read_line(&mut header).unwrap() <= 2 {
-                    break;
-                }
+    let base = http_fixture::serve(move |r| {
+        let query = r.target.split_once('?').map_or("", |q| q.1);
+        let q: HashMap<String, String> = query
+            .split('&')
+            .filter_map(|kv| kv.split_once('='))
+            .map(|(k, v)| {
+                (
+                    k.to_uppercase(),
+                    v.replace("%3A", ":")
+                        .replace("%2C", ",")
+                        .replace("%2F", "/"),
+                )
+            })
+            .collect();
+        let (content_type, body) = match (q.get("LAYERS").map(String::as_str), footprint(&q)) {
+            (Some("ortho"), Ok(fp)) => ("image/png", png(&picture(&ortho, &fp))),
+            (Some("small"), Ok(mut fp)) => {
+                fp.width_px /= 2;
+                fp.height_px /= 2;
+                fp.meters_per_pixel *= 2.0;
+                ("image/png", png(&picture(&ortho, &fp)))
             }
-            let target = line.split_whitespace().nth(1).unwrap_or("");
-            let query = target.split_once('?').map_or("", |q| q.1);
-            let q: HashMap<String, String> = query
-                .split('&')
-                .filter_map(|kv| kv.split_once('='))
-                .map(|(k, v)| {
-                    (
-                        k.to_uppercase(),
-                        v.replace("%3A", ":")
-                            .replace("%2C", ",")
-                            .replace("%2F", "/"),
-                    )
-                })
-                .collect();
-            let (kind, body) = match (q.get("LAYERS").map(String::as_str), footprint(&q)) {
-                (Some("ortho"), Ok(fp)) => ("image/png", png(&picture(&ortho, &fp))),
-                (Some("small"), Ok(mut fp)) => {
-                    fp.width_px /= 2;
-                    fp.height_px /= 2;
-                    fp.meters_per_pixel *= 2.0;
-                    ("image/png", png(&picture(&ortho, &fp)))
-                }
-                (layer, _) => (
-                    "text/xml",
-                    format!(
-                        r#"<?xml version="1.0"?><ServiceExceptionReport version="1.3.0"><ServiceException code="LayerNotDefined">Layer '{}' not found</ServiceException></ServiceExceptionReport>"#,
-                        layer.unwrap_or("")
-                    )
-                    .into_bytes(),
-                ),
-            };
-            let head = format!(
-                "HTTP/1.1 200 OK\r\nContent-Type: {kind}\r\nContent-Length: {}\r\nConnection: close\r\n\r\n",
-                body.len()
-            );
-            let _ = stream
-                .write_all(head.as_bytes())
-                .and_then(|_| stream.write_all(&body));
+            (layer, _) => (
+                "text/xml",
+                format!(
+                    r#"<?xml version="1.0"?><ServiceExceptionReport version="1.3.0"><ServiceException code="LayerNotDefined">Layer '{}' not found</ServiceException></ServiceExceptionReport>"#,
+                    layer.unwrap_or("")
+                )
+                .into_bytes(),
+            ),
+        };
+        http_fixture::Response {
+            status: "200 OK",
+            content_type,
+            headers: Vec::new(),
+            body,
         }
     });
-    format!("http://127.0.0.1:{port}/wms")
+    format!("{base}/wms")
 }
 
 /// A synthetic flyover with a UTM orthophoto of its world, and a WMS serving it.

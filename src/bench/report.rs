@@ -1,4 +1,4 @@
-//! Printing and JSON of the generated suites (standard and appearance): a line per scene as it
+//! Printing and JSON of the generated suites (standard, appearance, photo): a line per scene as it
 //! is prepared and per row as it comes, metric tables over groups of scenes, and the appearance
 //! suite's split summaries.
 
@@ -36,11 +36,11 @@ impl SuiteRun {
     }
 }
 
-/// Runs the standard suite, or the appearance suite (under `cache`/appearance; only `split` when
-/// given), its first `limit` scenes, under the method or the ablation, each gallery without its
+/// Runs the standard suite, the appearance suite (under `cache`/appearance; only `split` when
+/// given) or the photo suite (under `cache`/photo), its first `limit` scenes, under the method or the ablation, each gallery without its
 /// site when `site_removed`; returns bench.json's metrics and scenes.
 pub fn generated_suite(
-    appearance: bool,
+    suite: super::Generated,
     cache: &Path,
     split: Option<Split>,
     limit: Option<usize>,
@@ -48,12 +48,14 @@ pub fn generated_suite(
     site_removed: bool,
     base: &LocalizeOptions,
 ) -> Result<SuiteOutput, SynthError> {
-    let (mut cfgs, root) = if appearance {
-        (appearance::appearance_suite(), cache.join("appearance"))
-    } else {
-        (super::standard_suite(), cache.to_path_buf())
+    use super::Generated;
+    let appearance = suite == Generated::Appearance;
+    let (mut cfgs, root) = match suite {
+        Generated::Standard => (super::standard_suite(), cache.to_path_buf()),
+        Generated::Appearance => (appearance::appearance_suite(), cache.join("appearance")),
+        Generated::Photo => (super::photo::photo_suite(), cache.join("photo")),
     };
-    cfgs.retain(|c| split.is_none_or(|s| Split::of(c.seed) == s));
+    cfgs.retain(|c| !appearance || split.is_none_or(|s| Split::of(c.seed) == s));
     cfgs.truncate(limit.unwrap_or(cfgs.len()));
     let run = run_suite(&root, &cfgs, super::variants(ablation, base), site_removed)?;
     let mut summary = if appearance {

@@ -80,7 +80,7 @@ pub(super) fn run(a: Args) -> Result<()> {
         scenes,
         plots,
     } = match suite {
-        Suite::Standard | Suite::Appearance => {
+        Suite::Standard | Suite::Appearance | Suite::Photo => {
             let mut base = LocalizeOptions {
                 refine,
                 mosaic: !no_mosaic,
@@ -97,9 +97,13 @@ pub(super) fn run(a: Args) -> Result<()> {
                 Splits::Tuning => Some(crate::bench::appearance::Split::Tuning),
                 Splits::Test => Some(crate::bench::appearance::Split::Test),
             };
-            let appearance = matches!(suite, Suite::Appearance);
+            let generated = match suite {
+                Suite::Appearance => crate::bench::Generated::Appearance,
+                Suite::Photo => crate::bench::Generated::Photo,
+                _ => crate::bench::Generated::Standard,
+            };
             crate::bench::report::generated_suite(
-                appearance,
+                generated,
                 &cache,
                 split,
                 limit,

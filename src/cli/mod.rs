@@ -78,7 +78,7 @@ enum Command {
     /// Generate a synthetic scene with exact ground truth: a procedural town, its satellite
     /// gallery (tiles, an XYZ pyramid and distractors) and a rendered UAV clip, in the scene
     /// format (scene.json, scene-xyz.json, synth.json with the exact cameras).
-    Synth(synthetic::Args),
+    Synth(Box<synthetic::Args>),
     /// Localize a scene's clip: reconstruct it, draw the BEV, retrieve and align the top-K
     /// gallery candidates, validate them and give every frame's position and heading. Writes
     /// OUT/result.json (uavloc-result/1), OUT/trajectory.geojson, OUT/trajectory.csv,
@@ -193,6 +193,10 @@ enum Suite {
     /// 24 scenes across the appearance gap (grid and suburban towns, suns far apart or shadows
     /// on one side, season and roof tints, coarse satellites); tuning and test splits.
     Appearance,
+    /// Worlds textured with real orthophotos (SpaceNet chips, CC BY-SA 4.0; QGIS's 3D test data
+    /// with its terrain and buildings, GPL-2+): 4 sites × an orbit and a flyover, the satellite
+    /// in another rendition (another sensor, or blur and gamma).
+    Photo,
     /// One standard-suite scene against galleries of 25 to 201 tiles: query time per tile.
     GallerySize,
     University1652,
@@ -341,7 +345,7 @@ fn run(cli: Cli) -> Result<()> {
             result,
             json,
         } => eval(&scene, &result, json),
-        Command::Synth(a) => synthetic::run(a),
+        Command::Synth(a) => synthetic::run(*a),
         Command::Localize(a) => localize::run(a),
         Command::Reconstruct { scene, out, prior } => reconstruct(&scene, &out, &prior),
         Command::Bench(a) => bench::run(a),

@@ -60,6 +60,46 @@ pub(super) struct Args {
     lens: Option<crate::camera::Radial>,
     #[command(flatten)]
     look: LookArgs,
+    #[command(flatten)]
+    photo: PhotoArgs,
+}
+
+/// A world textured with a real orthophoto.
+#[derive(clap::Args)]
+struct PhotoArgs {
+    /// Texture the world with this orthophoto (an 8-bit GeoTIFF, grey or RGB) instead of a
+    /// procedural town: flat ground about the photo's centre, which replaces --lat, --lon and
+    /// --size.
+    #[arg(long, value_name = "GEOTIFF")]
+    photo: Option<String>,
+    /// With --photo: the satellite sees this other orthophoto of the same place instead.
+    #[arg(long, value_name = "GEOTIFF", requires = "photo")]
+    photo_satellite: Option<String>,
+    /// With --photo: the ground's height from this 8-bit GeoTIFF, one metre a grey level.
+    #[arg(long, value_name = "GEOTIFF", requires = "photo")]
+    photo_terrain: Option<String>,
+    /// With --photo: buildings extruded from this 8-bit GeoTIFF of heights above the ground,
+    /// one metre a grey level.
+    #[arg(long, value_name = "GEOTIFF", requires = "photo")]
+    photo_buildings: Option<String>,
+    /// With --photo: the satellite rendition's blur (σ, world cells) and gamma.
+    #[arg(long, default_value_t = 0.0, requires = "photo")]
+    photo_blur: f32,
+    #[arg(long, default_value_t = 1.0, requires = "photo")]
+    photo_gamma: f64,
+}
+
+impl PhotoArgs {
+    fn world(self) -> Option<crate::synth::photo::PhotoWorld> {
+        Some(crate::synth::photo::PhotoWorld {
+            ground: self.photo?,
+            satellite: self.photo_satellite,
+            terrain: self.photo_terrain,
+            buildings: self.photo_buildings,
+            blur_cells: self.photo_blur,
+            gamma: self.photo_gamma,
+        })
+    }
 }
 
 /// "k1" or "k1,k2".
@@ -100,6 +140,7 @@ pub(super) fn run(a: Args) -> Result<()> {
         relief,
         lens,
         look,
+        photo,
     } = a;
     let cfg = look.apply(SynthConfig {
         seed,
@@ -122,6 +163,7 @@ pub(super) fn run(a: Args) -> Result<()> {
         geotiff,
         relief_m: relief,
         distortion: lens,
+        photo: photo.world(),
         ..SynthConfig::default()
     });
     let t = web_time::Instant::now();

@@ -9,6 +9,7 @@ mod sources;
 use sources::{write_geotiff, write_xyz};
 pub mod look;
 mod noise;
+pub mod photo;
 pub mod render;
 #[cfg(all(test, not(target_arch = "wasm32")))]
 mod tests;
@@ -125,6 +126,10 @@ pub struct SynthConfig {
     /// The UAV camera's lens distortion (written to the scene's `camera.distortion`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub distortion: Option<Radial>,
+    /// A world textured with a real orthophoto (its centre and side replace `lat`, `lon` and
+    /// `size_m`); `None`: the procedural town.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub photo: Option<photo::PhotoWorld>,
 }
 
 impl Default for SynthConfig {
@@ -159,6 +164,7 @@ impl Default for SynthConfig {
             orbit_radius_m: None,
             relief_m: 0.0,
             distortion: None,
+            photo: None,
         }
     }
 }
@@ -213,6 +219,12 @@ impl SynthConfig {
                 crate::reconstruct::Intrinsics::from_hfov(self.width, self.height, self.hfov_deg)
                     .corner_radius(self.width, self.height);
             d.check(corner).or_else(|why| bad("distortion", why))?;
+        }
+        if let Some(p) = &self.photo {
+            photo::check(p)?;
+            if self.town != Town::Standard {
+                return bad("town", "a photo world has no town style".into());
+            }
         }
         if !(0.0..=200.0).contains(&self.relief_m) {
             return bad("relief_m", format!("{} is not in [0, 200]", self.relief_m));
@@ -293,16 +305,35 @@ pub fn generate(cfg: &SynthConfig, out: &Path) -> Result<Synthesized, SynthError
 /// Generates the scene of `cfg` in memory (what [`generate`] writes; a browser uses it as is).
 pub fn generate_files(cfg: &SynthConfig) -> Result<(Synthesized, Files), SynthError> {
     cfg.check()?;
+    let given = cfg;
+    let mut laps = crate::timings::Laps::after(Vec::new());
+    let site = cfg.photo.as_ref().map(photo::site).transpose()?;
+    let placed;
+    let cfg = match &site {
+        Some(s) => {
+            placed = SynthConfig {
+                lat: s.center.lat,
+                lon: s.center.lon,
+                size_m: s.side_m,
+                ..cfg.clone()
+            };
+            placed.check()?;
+            &placed
+        }
+        None => cfg,
+    };
     let mut files = Files::new();
     let out = &mut files;
-    let mut laps = crate::timings::Laps::after(Vec::new());
     let origin = LatLon::new(cfg.lat, cfg.lon);
-    let world =
-        World::generate_town(cfg.seed, cfg.size_m, cfg.cell_m, cfg.town).with_relief(cfg.relief_m);
+    let world = match &site {
+        Some(s) => s.world(cfg.seed, cfg.cell_m)?,
+        None => World::generate_town(cfg.seed, cfg.size_m, cfg.cell_m, cfg.town),
+    }
+    .with_relief(cfg.relief_m);
     laps.lap("world");
     let (uav_deg, sat_deg) = look::sun_angles(cfg);
     let sat_sun = light::sun(sat_deg[0], sat_deg[1]);
-    let ortho = satellite_look(&world, cfg, sat_sun);
+    let ortho = satellite_look(&world, cfg, sat_sun, site.as_ref())?;
     laps.lap("satellite look");
     let tiles = gallery_tiles(&ortho, &world, cfg, (origin, sat_sun), out)?;
     laps.lap("gallery tiles");
@@ -379,7 +410,7 @@ pub fn generate_files(cfg: &SynthConfig) -> Result<(Synthesized, Files), SynthEr
         laps.lap("GeoTIFF orthophoto");
     }
     let truth_file = serde_json::json!({
-        "config": cfg,
+        "config": given,
         "origin": origin,
         "world": {"size_m": world.size_m(), "cell_m": world.cell_m, "frame": "east/north/up metres from origin",
             "town": cfg.town, "grid_angle_deg": world.angle.to_degrees(), "block_pitch_m": [world.pitch_m.0, world.pitch_m.1]},
@@ -423,7 +454,7 @@ fn gallery_tiles(
             cfg.cell_m,
             cfg.town,
         );
-        let o = satellite_look(&other, cfg, sat_sun);
+        let o = satellite_look(&other, cfg, sat_sun, None)?;
         let shift = [3000.0 * (k as f64 + 1.0), -1500.0];
         let prefix = format!("d{}_", k + 1);
         tiles.extend(write_tiles(&o, &other, cfg, origin, &prefix, shift, out)?);
@@ -480,6 +511,7 @@ fn uav_frames(
 /// `town-0001-orbit` and the like.
 fn scene_name(cfg: &SynthConfig) -> String {
     let town = match cfg.town {
+        _ if cfg.photo.is_some() => "photo",
         Town::Standard => "town",
         Town::Grid => "grid",
         Town::Suburb => "suburb",
@@ -536,11 +568,24 @@ fn contact_sheet(
 
 /// The satellite orthophoto of `w`: the gallery's season and roof tints, lit by the satellite's
 /// sun, with its cast shadows unless the config leaves them out.
-fn satellite_look(w: &World, cfg: &SynthConfig, sun: Vec3) -> RgbImage {
-    let albedo = look::satellite_albedo(w, cfg.season, cfg.roof_hue_deg);
+/// The satellite's orthophoto of `w`: its season and roof tints, or a photo world's rendition.
+fn satellite_look(
+    w: &World,
+    cfg: &SynthConfig,
+    sun: Vec3,
+    site: Option<&photo::Site>,
+) -> Result<RgbImage, SynthError> {
+    let albedo = match site {
+        Some(s) => s.satellite_albedo(w)?,
+        None => look::satellite_albedo(w, cfg.season, cfg.roof_hue_deg),
+    };
     let shadow = look::shadows(w, sun, cfg.shadows.cast().1);
     let albedo = albedo.as_deref().unwrap_or(&w.albedo);
-    light::satellite_ortho(w, albedo, &shadow, sun, [1.04, 1.0, 0.93], 0.06, 0.7)
+    let img = light::satellite_ortho(w, albedo, &shadow, sun, [1.04, 1.0, 0.93], 0.06, 0.7);
+    Ok(match site {
+        Some(s) => s.render(img),
+        None => img,
+    })
 }
 
 fn write(out: &mut Files, rel: &str, bytes: Vec<u8>) {

@@ -72,8 +72,18 @@ pub struct World {
     pub town: Town,
     /// Centre (x, y) and height above its ground of every building.
     pub building_tops: Vec<(f64, f64, f64)>,
-    /// The terrain's hill and valley ([`World::with_relief`]); flat when `None`.
-    pub relief: Option<Relief>,
+    /// The ground under the cells' tops.
+    pub terrain: Terrain,
+}
+
+/// The ground the world stands on.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Terrain {
+    Flat,
+    /// A hill and a valley ([`World::with_relief`]).
+    Relief(Relief),
+    /// A height per cell, as the cells are laid out ([`World::on_terrain`]).
+    Cells(Vec<f32>),
 }
 
 /// A smooth terrain: a Gaussian hill and a Gaussian valley of `height_m / 2` each, `SPACING_M`
@@ -159,7 +169,7 @@ impl World {
             pitch_m: lay.spacing,
             town,
             building_tops: Vec::new(),
-            relief: None,
+            terrain: Terrain::Flat,
         };
         let mut ids = std::collections::HashMap::new();
         for j in 0..n {
@@ -210,6 +220,27 @@ impl World {
         w
     }
 
+    /// A flat world of `n`×`n` cells painted with `albedo` (row-major from the north-west): no buildings, every cell `Plaza` (no vegetation for a season to change), no
+    /// street grid (angle 0, pitch 0), style `Standard`.
+    pub fn textured(seed: u64, n: usize, cell_m: f64, albedo: Vec<[u8; 3]>) -> World {
+        debug_assert_eq!(n * n, albedo.len(), "a textured world's albedo is n×n");
+        World {
+            seed,
+            n,
+            cell_m,
+            height: vec![0.0; n * n],
+            albedo,
+            material: vec![Material::Plaza; n * n],
+            building: vec![0; n * n],
+            walls: Vec::new(),
+            angle: 0.0,
+            pitch_m: (0.0, 0.0),
+            town: Town::Standard,
+            building_tops: Vec::new(),
+            terrain: Terrain::Flat,
+        }
+    }
+
     /// The world set on a terrain of `height_m` relief (a hill and a valley, seeded direction):
     /// every cell raised by the terrain beneath it.
     pub fn with_relief(mut self, height_m: f64) -> World {
@@ -228,13 +259,44 @@ impl World {
                 self.height[j * n + i] += relief.height(x, y) as f32;
             }
         }
-        self.relief = Some(relief);
+        self.terrain = Terrain::Relief(relief);
+        self
+    }
+
+    /// Raises the cells of `tops` (a height per cell, m) at `min_m` or more into one building:
+    /// roofs of their photo's colour, walls of one grey.
+    pub fn raise_buildings(&mut self, tops: &[f32], min_m: f32) {
+        let mut any = false;
+        for (k, &t) in tops.iter().enumerate() {
+            if t >= min_m {
+                self.height[k] += t;
+                self.material[k] = Material::Roof;
+                self.building[k] = 1;
+                any = true;
+            }
+        }
+        if any {
+            self.walls = vec![[160, 152, 140]];
+        }
+    }
+
+    /// The world set on a ground of a height per cell (m, as the cells are laid out): every
+    /// cell raised by the ground beneath it.
+    pub fn on_terrain(mut self, ground: Vec<f32>) -> World {
+        for (h, g) in self.height.iter_mut().zip(&ground) {
+            *h += g;
+        }
+        self.terrain = Terrain::Cells(ground);
         self
     }
 
     /// The ground's height (the terrain without buildings) at (x, y).
     pub fn ground(&self, x: f64, y: f64) -> f64 {
-        self.relief.map_or(0.0, |r| r.height(x, y))
+        match &self.terrain {
+            Terrain::Flat => 0.0,
+            Terrain::Relief(r) => r.height(x, y),
+            Terrain::Cells(g) => self.cell_at(x, y).map_or(0.0, |k| f64::from(g[k])),
+        }
     }
 
     /// Side length in metres.
