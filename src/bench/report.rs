@@ -37,8 +37,9 @@ impl SuiteRun {
 }
 
 /// Runs the standard suite, the appearance suite (under `cache`/appearance; only `split` when
-/// given) or the photo suite (under `cache`/photo), its first `limit` scenes, under the method or the ablation, each gallery without its
-/// site when `site_removed`; returns bench.json's metrics and scenes.
+/// given) or the photo suite (under `cache`/photo), its first `limit` scenes, under the method or
+/// the ablation, each gallery without its site when `site_removed`; returns bench.json's metrics
+/// and scenes.
 pub fn generated_suite(
     suite: super::Generated,
     cache: &Path,

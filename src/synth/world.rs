@@ -220,8 +220,9 @@ impl World {
         w
     }
 
-    /// A flat world of `n`×`n` cells painted with `albedo` (row-major from the north-west): no buildings, every cell `Plaza` (no vegetation for a season to change), no
-    /// street grid (angle 0, pitch 0), style `Standard`.
+    /// A flat world of `n`×`n` cells painted with `albedo` (row-major from the north-west): no
+    /// buildings, every cell `Plaza` (no vegetation for a season to change), no street grid
+    /// (angle 0, pitch 0), style `Standard`.
     pub fn textured(seed: u64, n: usize, cell_m: f64, albedo: Vec<[u8; 3]>) -> World {
         debug_assert_eq!(n * n, albedo.len(), "a textured world's albedo is n×n");
         World {
