@@ -3,12 +3,15 @@
 //! on the terrain model with the buildings extruded, and bad photos are refused naming the file.
 #![cfg(not(target_arch = "wasm32"))]
 
+mod scene_run;
+
 use serde_json::Value;
 use std::path::PathBuf;
 use uavloc::geo::{self, LatLon};
 use uavloc::synth::photo::{self, PhotoWorld};
 use uavloc::synth::world::{Terrain, World};
 use uavloc::synth::{self, SynthConfig};
+use uavloc::{bench, scene};
 
 fn data(rel: &str) -> String {
     let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -193,4 +196,20 @@ fn bad_photos_are_refused_naming_the_file() {
             assert!(e.contains(w), "{e:?} does not say {w:?}");
         }
     }
+}
+
+/// The photo suite's flyover over the Las Vegas chip (`bench --suite photo`, seed 2; nothing of
+/// the method was tuned on it): its satellite the same photo blurred and darker.
+#[test]
+fn a_flyover_over_a_real_orthophoto_is_placed() {
+    let d = tempfile::tempdir().unwrap();
+    let cache = tempfile::tempdir().unwrap();
+    synth::generate(&bench::photo::config(2), d.path()).unwrap();
+    let s = scene::load(d.path()).unwrap();
+    let p = scene_run::localize("Las Vegas flyover", &s, &s.clip().unwrap(), cache.path());
+    let (gpe, he, msr) = (p.gpe_median, p.he_median, p.msr10);
+    assert!(
+        gpe <= 3.0 && he <= 1.0 && msr >= 0.9,
+        "GPE {gpe} m, HE {he}°, MSR@10 {msr}"
+    );
 }
