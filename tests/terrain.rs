@@ -6,6 +6,7 @@ mod scene_run;
 
 use scene_run::localize;
 use std::path::Path;
+use uavloc::localize::SLOPED_TRACK_CONFIDENCE;
 use uavloc::scene::{self, LoadedScene};
 use uavloc::synth::{self, SynthConfig, Synthesized, Trajectory};
 
@@ -55,5 +56,17 @@ fn clips_over_a_hill_and_a_valley_are_placed() {
         let (gpe, he, msr) = (p.gpe_median, p.he_median, p.msr10);
         assert!((30.0..=80.0).contains(&across), "{across} m of relief");
         assert!(gpe <= 3.0 && he <= 2.0 && msr >= 0.9, "{what}");
+        // A straight flyover cannot level the slope along its track: its answer is capped.
+        let sloped = p
+            .run
+            .warnings
+            .iter()
+            .any(|w| w.contains("straight track over sloping ground"));
+        let confidence = p.run.localization.as_ref().unwrap().confidence;
+        assert_eq!(sloped, trajectory == Trajectory::Flyover, "{what}");
+        assert!(
+            !sloped || confidence <= SLOPED_TRACK_CONFIDENCE,
+            "{what}: {confidence}"
+        );
     }
 }

@@ -150,14 +150,8 @@ const MAX_TILT_DEG: f64 = 25.0;
 /// returned as it is.
 pub fn level(fit: &GroundFit, rights: &[Vector3<f64>], points: &[Vector3<f64>]) -> Plane {
     let plane = &fit.plane;
-    let scatter = rights
-        .iter()
-        .fold(Matrix3::zeros(), |m, r| m + r * r.transpose());
-    let eig = scatter.symmetric_eigen();
-    let largest = eig.eigenvalues.max();
     let mut up = Vector3::zeros();
-    for k in (0..3).filter(|&k| eig.eigenvalues[k] < LEVEL_SPAN * largest) {
-        let e = eig.eigenvectors.column(k);
+    for e in unspanned(rights) {
         up += e * e.dot(&plane.normal);
     }
     let tilt = up
@@ -180,6 +174,26 @@ pub fn level(fit: &GroundFit, rights: &[Vector3<f64>], points: &[Vector3<f64>]) 
         normal,
         d: -crate::metrics::median(&mut heights),
     }
+}
+
+/// The directions the cameras' x axes `rights` do not span (unit vectors): the vertical for an
+/// orbit, the vertical and the track for a straight flyover.
+fn unspanned(rights: &[Vector3<f64>]) -> Vec<Vector3<f64>> {
+    let scatter = rights
+        .iter()
+        .fold(Matrix3::zeros(), |m, r| m + r * r.transpose());
+    let eig = scatter.symmetric_eigen();
+    let largest = eig.eigenvalues.max();
+    (0..3)
+        .filter(|&k| eig.eigenvalues[k] < LEVEL_SPAN * largest)
+        .map(|k| eig.eigenvectors.column(k).into_owned())
+        .collect()
+}
+
+/// Whether the cameras' x axes are all parallel (a straight flyover): then the horizon levels
+/// the ground only across the track, and a slope along it stays in the plane ([`level`]).
+pub fn straight(rights: &[Vector3<f64>]) -> bool {
+    unspanned(rights).len() == 2
 }
 
 /// Normal and centroid of the total-least-squares plane through `pts`.
@@ -244,6 +258,7 @@ mod tests {
         let r = 40f64.to_radians();
         let rolled = vec![Vector3::new(r.cos(), 0.0, r.sin()); 16];
         assert_eq!(level(&fit(tilted), &rolled, &ground), tilted);
+        assert!(straight(&east) && straight(&rolled) && !straight(&orbit));
     }
 
     #[test]

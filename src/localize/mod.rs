@@ -250,9 +250,19 @@ pub struct Groundwork {
     /// Local units per BEV cell.
     pub cell: f64,
     pub bev: Bev,
+    /// The ground was levelled under a straight track ([`ground::straight`]): its slope along
+    /// the track, if any, is in the plane, and the answer's confidence is capped at
+    /// [`SLOPED_TRACK_CONFIDENCE`].
+    pub unlevelled_slope: bool,
     pub warnings: Vec<String>,
     pub timings_ms: Vec<(&'static str, f64)>,
 }
+
+/// The most confidence an answer can have when the ground slopes under a straight track
+/// ([`Groundwork::unlevelled_slope`]): below the 0.3 warning, since a slope along the track
+/// that the clip cannot tell from the gimbal's pitch moves the place by the height times its
+/// tangent (QGIS's village flyover: 10 m at 300 m; `bench --suite photo`).
+pub const SLOPED_TRACK_CONFIDENCE: f64 = 0.25;
 
 impl Groundwork {
     /// A tile's side in BEV pixels when the UAV flies `altitude_m` above the ground.
@@ -286,10 +296,17 @@ pub fn groundwork(rec: &Reconstruction, o: &LocalizeOptions) -> Result<Groundwor
         })
         .collect();
     let plane = ground::level(&fit, &rights, &pts);
-    if plane != fit.plane {
+    let levelled = plane != fit.plane;
+    if levelled {
         let tilt = plane.normal.angle(&fit.plane.normal).to_degrees();
         warnings.push(format!(
             "the ground is not flat: the best plane through it is {tilt:.1}° off the cameras' horizon, so the BEV is drawn level by the horizon"
+        ));
+    }
+    let unlevelled_slope = levelled && ground::straight(&rights);
+    if unlevelled_slope {
+        warnings.push(format!(
+            "a straight track over sloping ground: the horizon levels the ground only across the track, so a slope along it is drawn into the BEV and the place may slide along the track (confidence at most {SLOPED_TRACK_CONFIDENCE})"
         ));
     }
     let mut heights: Vec<f64> = cams.iter().map(|c| plane.height(c)).collect();
@@ -343,6 +360,7 @@ pub fn groundwork(rec: &Reconstruction, o: &LocalizeOptions) -> Result<Groundwor
         forward,
         cell,
         bev,
+        unlevelled_slope,
         warnings,
         timings_ms: laps.timings,
     })

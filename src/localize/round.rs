@@ -293,9 +293,16 @@ pub(super) fn place(
     mut warnings: Vec<String>,
     mut laps: Laps,
 ) -> Result<Localization, LocalizeError> {
-    let Round { cands, confirmed } = round;
-    let warning = (confirmed.confidence < warn_below && !confirmed.overruled)
-        .then(|| low_confidence(&confirmed, &cands, tiles));
+    let Round {
+        cands,
+        mut confirmed,
+    } = round;
+    // The cap's reason is the groundwork's warning; this one says what else was weak.
+    let weak = confirmed.confidence < warn_below;
+    if gw.unlevelled_slope {
+        confirmed.confidence = confirmed.confidence.min(super::SLOPED_TRACK_CONFIDENCE);
+    }
+    let warning = (weak && !confirmed.overruled).then(|| low_confidence(&confirmed, &cands, tiles));
     let confirm::Confirmed {
         chosen: ci,
         agreement,
