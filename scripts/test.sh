@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Every test: formatting and lints, the native suite, the browser suite in headless Chromium on
 # WebGPU (SwiftShader flags in webdriver.json), and the web app end to end (served, driven by
-# playwright-core, screenshot in out/e2e/app.png).
+# playwright-core, screenshot in out/e2e/app.png; the demo with 1, 2 and one worker per core,
+# timed against the native release run).
 source "$(dirname "$0")/setup.sh"
 t_all=$SECONDS
 # The learned features' parity tests fail, rather than skip, without their weights.
@@ -15,8 +16,10 @@ export WASM_BINDGEN_TEST_TIMEOUT=${WASM_BINDGEN_TEST_TIMEOUT:-600}
 step "wasm-pack test --headless --chrome --release (browser)" \
   wasm-pack test --headless --chrome --release --test 'web_*' -- --nocapture
 step "build the command line" cargo build --bin uavloc
+# The e2e test times the page's stages against the native release run of the same scene.
+step "build the command line (release, for the e2e's native timings)" cargo build --release --bin uavloc
 step "build the wasm package into pkg/" wasm-pack build --release --target web --out-dir pkg
 step "generate the demo scene into out/demo" "$CARGO_TARGET_DIR/debug/uavloc" synth --seed 1 --out out/demo
 step "web app end to end (uavloc serve + headless Chromium)" \
-  node tests/e2e/app.mjs "$CARGO_TARGET_DIR/debug/uavloc" out/demo out/e2e/app.png
+  env UAVLOC_NATIVE_BIN="$CARGO_TARGET_DIR/release/uavloc" node tests/e2e/app.mjs "$CARGO_TARGET_DIR/debug/uavloc" out/demo out/e2e/app.png
 echo "all tests passed in $((SECONDS - t_all)) s"

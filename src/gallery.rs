@@ -149,15 +149,31 @@ pub fn describe(
     let keys: Vec<String> = tiles.iter().map(descriptor_key).collect();
     let mut out: Vec<Option<Vec<f32>>> = keys.iter().map(|k| known(k)).collect();
     let missing: Vec<usize> = (0..tiles.len()).filter(|&i| out[i].is_none()).collect();
-    let computed = crate::par::map(missing.len(), |k| {
-        crate::localize::matcher::tile_descriptor(&tiles[missing[k]].image)
-    });
+    let work = Describe {
+        tiles: std::borrow::Cow::Borrowed(tiles),
+    };
+    let computed = crate::par::jobs(&work, &missing);
     let mut new = Vec::with_capacity(missing.len());
     for (i, d) in missing.into_iter().zip(computed) {
         new.push((keys[i].clone(), d.clone()));
         out[i] = Some(d);
     }
     (out.into_iter().flatten().collect(), new)
+}
+
+/// The tile descriptors' context for [`crate::par::jobs`]: the tiles; a job is a tile's index.
+#[derive(serde::Serialize, serde::Deserialize)]
+pub(crate) struct Describe<'a> {
+    tiles: std::borrow::Cow<'a, [GalleryTile]>,
+}
+
+impl crate::par::Jobs for Describe<'_> {
+    const STAGE: &'static str = "tile descriptors";
+    type Job = usize;
+    type Out = Vec<f32>;
+    fn run(&self, &i: &usize) -> Vec<f32> {
+        crate::localize::matcher::tile_descriptor(&self.tiles[i].image)
+    }
 }
 
 /// A cache entry: `UAVD`, the float count (u32), the floats, then the FNV-1a checksum of what

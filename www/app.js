@@ -5,6 +5,7 @@ import init, { version, parseScene, initMap, mapBounds, showResults, unzipScene,
 import { sampleVideo, imageScene, LIMITS } from "./clip.js";
 import { vggt, setupVggt, onWeights, stopped } from "./vggt.js";
 import { showTimings } from "./timings.js";
+import { poolSize, startPool } from "./pool.js";
 
 const $ = (id) => document.getElementById(id);
 const DEMO_BASE = "scene/";
@@ -13,6 +14,11 @@ const DEMO_BASE = "scene/";
 // `base` is the absolute URL that relative tile paths are fetched from (null: only the files).
 let current = null;
 let worker = null;
+// The pipeline worker's pool (www/pool.js): {size, handles, terminate}; `broken` once a run found
+// a worker of it dead or failing (it is then replaced).
+let pool = null;
+// How the last run was split, for the timings panel.
+let poolNote = "";
 let lastPage = null;
 let thumbs = [];
 let videoFile = null;
@@ -251,15 +257,41 @@ function newWorker() {
 function stopWorker() {
   if (worker) worker.terminate();
   worker = null;
+  stopPool();
   stopped();
   setRunning(false);
+}
+
+function stopPool() {
+  if (pool) pool.terminate();
+  pool = null;
+}
+
+// The pool the run asks for, started (or kept) and handed to the pipeline's worker; whether the
+// run uses one, and `poolNote` saying how many workers and why not more.
+async function ensurePool() {
+  const want = poolSize($("workers").value);
+  poolNote = want.note;
+  if (want.size <= 1) return false;
+  if (pool && (pool.size !== want.size || pool.broken)) stopPool();
+  if (!pool) {
+    try {
+      pool = await startPool(want.size);
+    } catch (e) {
+      poolNote = `one worker: the pool did not start (${e.message || e})`;
+      message(poolNote, "warning");
+      return false;
+    }
+    worker.postMessage({ kind: "pool", handles: pool.handles }, pool.handles.ports);
+  }
+  return true;
 }
 
 function engine() {
   return document.querySelector('input[name="engine"]:checked').value;
 }
 
-function run() {
+async function run() {
   if (!current) return;
   clearMessages();
   if (engine() === "vggt" && !vggt.source) {
@@ -277,7 +309,8 @@ function run() {
   }
   // Copies: the page keeps its own files for thumbnails and reruns.
   const files = new Map([...current.files].map(([k, v]) => [k, v.slice()]));
-  worker.postMessage({ kind: "run", sceneJson: current.sceneJson, files, base: current.base, options, weights: vggt.source });
+  const usePool = await ensurePool();
+  worker.postMessage({ kind: "run", sceneJson: current.sceneJson, files, base: current.base, options, weights: vggt.source, usePool });
 }
 
 // The learned matcher's weights, loaded by the worker from uavloc serve's /models/ (or browser
@@ -293,6 +326,10 @@ function onWorker(m) {
   else if (m.kind === "ready") $("device").textContent = `uavloc ${version()} — pipeline worker ready`;
   else if (m.kind === "progress") setStage(m.stage, m.share);
   else if (m.kind === "warning") message(m.text, "warning");
+  else if (m.kind === "pool-broken") {
+    if (pool) pool.broken = true;
+    poolNote = "one worker after the pool failed (see the messages)";
+  }
   else if (m.kind === "error") {
     message(m.text);
     setStage("failed", 0);
@@ -301,6 +338,7 @@ function onWorker(m) {
   } else if (m.kind === "done") {
     setRunning(false);
     setStage(`finished in ${(m.ms / 1000).toFixed(1)} s`, 1);
+    if (m.poolMemory) poolNote += `; their memory ${m.poolMemory.join(" + ")} MiB`;
     showPage(m.page);
     document.body.dataset.run = "finished";
   }
@@ -390,6 +428,7 @@ function showPage(p) {
     ["the gallery mosaic's least lead (recorded)", fixed(c.mosaic_lead, 3)],
   ] : []);
   showTimings($("timing-bar"), $("timings"), p.result.stages);
+  $("timings-note").textContent = poolNote;
   showPlots(p.plots);
   const frames = p.result.frames.map((f, i) => ({
     lat: f.lat, lon: f.lon, heading_deg: f.heading_deg, image: f.image,

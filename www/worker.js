@@ -6,6 +6,7 @@
 import init, { xyzTiles, runScene } from "../pkg/uavloc.js";
 import * as weightsStore from "./weights.js";
 import * as descriptorStore from "./descriptors.js";
+import { client } from "./pool.js";
 
 const CONCURRENCY = 6;
 const TIMEOUT_MS = 15000;
@@ -96,8 +97,16 @@ async function withXfeat(options) {
   }
 }
 
+// The page's pool (www/pool.js), once it has sent one; a run that asks for it exposes it to the
+// wasm pipeline as self.uavlocPool (src/web/pool.rs).
+let pool = null;
+
 onmessage = async (e) => {
   const m = e.data;
+  if (m.kind === "pool") {
+    pool = client(m.handles, postMessage);
+    return;
+  }
   if (m.kind === "forget") {
     for (const k of Object.keys(held)) delete held[k];
     return;
@@ -115,6 +124,7 @@ onmessage = async (e) => {
     return;
   }
   if (m.kind !== "run") return;
+  self.uavlocPool = m.usePool && pool ? pool : undefined;
   try {
     await ready;
     const t0 = performance.now();
@@ -133,7 +143,7 @@ onmessage = async (e) => {
     const page = await runScene(m.sceneJson, m.files, failed, options, (stage, share) => postMessage({ kind: "progress", stage, share }));
     await descriptorStore.save(page.descriptors);
     delete page.descriptors;
-    postMessage({ kind: "done", page, ms: performance.now() - t0 });
+    postMessage({ kind: "done", page, ms: performance.now() - t0, poolMemory: self.uavlocPool?.memory() ?? null });
   } catch (err) {
     postMessage({ kind: "error", text: String(err.message || err) });
   }

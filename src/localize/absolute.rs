@@ -7,7 +7,7 @@ use crate::geo::{self, LatLon};
 use crate::reconstruct::Pose;
 
 /// `x_tile = scale · R(theta) · x_bev + t` in pixels (y down), `R(θ) = [[cos, −sin], [sin, cos]]`.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Similarity2 {
     pub theta: f64,
     pub scale: f64,
@@ -27,7 +27,7 @@ impl Similarity2 {
 }
 
 /// A georeferenced north-up image: centre, metres per pixel, size in pixels.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct TileGeo {
     pub center: LatLon,
     pub meters_per_pixel: f64,

@@ -3,6 +3,8 @@
 //! each tile's hypothesis chosen by the consensus of the tiles' placements.
 
 use super::*;
+use serde::{Deserialize, Serialize};
+use std::borrow::Cow;
 
 /// Metres within which two placements of the BEV centre agree: 2 % of a tile side, ≥ 5 m.
 pub(super) fn agreement_tol_m(g: &TileGeo) -> f64 {
@@ -99,16 +101,77 @@ pub(super) fn first_round_jobs(
         .collect()
 }
 
-/// Aligns candidate tiles of the gallery with the clip's ground (`gw`) by the configured
-/// matcher, keeping the learned features it computed: a tile's are the same for every altitude
-/// hypothesis, a BEV's for every tile.
-pub(super) struct Aligner<'a> {
-    gw: &'a Groundwork,
-    tiles: &'a [GalleryTile],
+/// Aligns candidate tiles of the gallery with the clip's ground by the configured matcher,
+/// keeping the learned features it computed: a tile's are the same for every altitude
+/// hypothesis, a BEV's for every tile. It is also a round's context for [`crate::par::jobs`]:
+/// its ground and tiles travel to the page's pool, its learned matcher does not (its jobs then
+/// stay in this worker).
+#[derive(Serialize, Deserialize)]
+pub(crate) struct Aligner<'a> {
+    ground: Ground<'a>,
+    tiles: Cow<'a, [GalleryTile]>,
     matcher: Matcher,
+    #[serde(skip)]
     learned: Option<&'a matcher::learned::Learned>,
+    #[serde(skip)]
     tile_features: Features<(usize, u32)>,
+    #[serde(skip)]
     bevs: Features<(usize, usize, u64, u32, [u64; 3])>,
+}
+
+/// What the BEVs are drawn on and from: the ground plane, the first BEV's centroid, cell and
+/// frame ([`Groundwork`]), the points and those of each half of the clip ([`halves`]).
+#[derive(Serialize, Deserialize)]
+struct Ground<'a> {
+    plane: ground::Plane,
+    centroid: Vector3<f64>,
+    cell: f64,
+    fallback: BevFrame,
+    points: Cow<'a, [Point]>,
+    halves: [Cow<'a, [Point]>; 2],
+}
+
+/// The points a BEV is drawn from: the ground's, or one half of the clip's (the confirmation's).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub(super) enum Drawn {
+    All,
+    Half(usize),
+}
+
+/// One alignment: the tile and its metres-per-unit hypothesis, the points drawn, the BEV's up
+/// direction, the tile's retrieval similarity and earlier alignment, whether to keep its
+/// alternatives.
+#[derive(Serialize, Deserialize)]
+pub(crate) struct RoundJob {
+    pub(super) job: Job,
+    pub(super) drawn: Drawn,
+    pub(super) towards: Vector3<f64>,
+    pub(super) retrieval: f32,
+    pub(super) earlier: Option<(Alignment, BevFrame)>,
+    pub(super) alternatives: bool,
+}
+
+impl crate::par::Jobs for Aligner<'_> {
+    const STAGE: &'static str = "alignment";
+    type Job = RoundJob;
+    type Out = (Candidate, BevFrame);
+    fn run(&self, j: &RoundJob) -> (Candidate, BevFrame) {
+        let points = match j.drawn {
+            Drawn::All => &self.ground.points,
+            Drawn::Half(h) => &self.ground.halves[h],
+        };
+        self.candidate(
+            points,
+            &j.towards,
+            j.job,
+            j.retrieval,
+            j.earlier,
+            j.alternatives,
+        )
+    }
+    fn portable(&self) -> bool {
+        self.learned().is_none()
+    }
 }
 
 type Features<K> = std::sync::Mutex<
@@ -134,10 +197,18 @@ impl<'a> Aligner<'a> {
         o: &'a LocalizeOptions,
         gw: &'a Groundwork,
         tiles: &'a [GalleryTile],
+        halves: &'a [Vec<Point>; 2],
     ) -> Self {
         Self {
-            gw,
-            tiles,
+            ground: Ground {
+                plane: gw.plane,
+                centroid: gw.centroid,
+                cell: gw.cell,
+                fallback: gw.bev.frame,
+                points: Cow::Borrowed(&gw.points),
+                halves: [Cow::Borrowed(&halves[0]), Cow::Borrowed(&halves[1])],
+            },
+            tiles: Cow::Borrowed(tiles),
             matcher: o.matcher,
             learned: o.learned.as_deref(),
             tile_features: Default::default(),
@@ -155,10 +226,7 @@ impl<'a> Aligner<'a> {
         (i, ka, n): (usize, u32, usize),
         (points, frame): (&[Point], &BevFrame),
     ) -> Option<(Alignment, Vec<Similarity2>)> {
-        let learned = self
-            .learned
-            .filter(|_| self.matcher != Matcher::Correlation);
-        let Some(l) = learned else {
+        let Some(l) = self.learned() else {
             return matcher::align_with_alternatives(r, small, hint, n);
         };
         let bev_key = (
@@ -195,13 +263,21 @@ impl<'a> Aligner<'a> {
     }
 }
 
+impl Aligner<'_> {
+    /// The learned matcher, when the configured matcher uses it.
+    fn learned(&self) -> Option<&matcher::learned::Learned> {
+        self.learned
+            .filter(|_| self.matcher != Matcher::Correlation)
+    }
+}
+
 /// Tile pixels per BEV pixel the learned matcher accepts (the correlation matcher's range).
 const LEARNED_SCALES: (f64, f64) = (0.75, 1.34);
 /// Matches agreeing on a placement for the combined matcher to take the learned one.
 const MIN_INLIERS: usize = 12;
 
 /// One tile to align and the metres-per-unit hypothesis to align it under.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub(super) struct Job {
     pub tile: usize,
     pub meters_per_unit: f64,
@@ -209,15 +285,10 @@ pub(super) struct Job {
 
 impl Aligner<'_> {
     pub(super) fn tiles(&self) -> &[GalleryTile] {
-        self.tiles
+        &self.tiles
     }
 
-    /// The ground's points the BEVs are drawn from.
-    pub(super) fn points(&self) -> &[Point] {
-        &self.gw.points
-    }
-
-    /// A round's alignments: every job, in parallel, started from the tile's `earlier`
+    /// A round's alignments: every job ([`crate::par::jobs`]), started from the tile's `earlier`
     /// alignment if it had one, `best` giving each tile's retrieval similarity; then each
     /// tile's hypothesis chosen by the tiles' consensus, the best `o.top_k` kept
     /// ([`agreeing_hypotheses`]).
@@ -229,16 +300,22 @@ impl Aligner<'_> {
         best: &[(f32, f64)],
         o: &LocalizeOptions,
     ) -> Vec<(Candidate, BevFrame)> {
-        let aligned = crate::par::map(jobs.len(), |k| {
-            let job = jobs[k];
-            let from = earlier
-                .iter()
-                .find(|c| c.0.tile == job.tile)
-                .and_then(|(c, f)| Some((c.alignment?, *f)));
-            let points = self.points();
-            self.candidate(points, towards, job, best[job.tile].0, from, o.mosaic)
-        });
-        agreeing_hypotheses(aligned, self.tiles, o.top_k)
+        let work: Vec<RoundJob> = jobs
+            .iter()
+            .map(|&job| RoundJob {
+                job,
+                drawn: Drawn::All,
+                towards: *towards,
+                retrieval: best[job.tile].0,
+                earlier: earlier
+                    .iter()
+                    .find(|c| c.0.tile == job.tile)
+                    .and_then(|(c, f)| Some((c.alignment?, *f))),
+                alternatives: o.mosaic,
+            })
+            .collect();
+        let aligned = crate::par::jobs(self, &work);
+        agreeing_hypotheses(aligned, &self.tiles, o.top_k)
     }
 
     /// Draws the BEV of `points` for `job`'s tile under its metres-per-unit hypothesis (at the
@@ -247,7 +324,7 @@ impl Aligner<'_> {
     /// the tile shrunk as much; the alignment is in full tile pixels. An `earlier` alignment of
     /// the tile (with the frame of its BEV) starts the matcher from there as well; with
     /// `alternatives`, the candidate keeps the tile's other good translations for the mosaic.
-    pub(super) fn candidate(
+    fn candidate(
         &self,
         points: &[Point],
         towards: &Vector3<f64>,
@@ -261,8 +338,14 @@ impl Aligner<'_> {
             meters_per_unit: m,
         } = job;
         let tile = &self.tiles[i];
-        let (plane, centroid, cell) = (&self.gw.plane, &self.gw.centroid, self.gw.cell);
-        let fallback = &self.gw.bev.frame;
+        let Ground {
+            plane,
+            centroid,
+            cell,
+            fallback,
+            ..
+        } = &self.ground;
+        let cell = *cell;
         let g = &tile.geo;
         let mut others = Vec::new();
         // The points set the BEV's resolution (k tile pixels a cell); the matcher works on a tile

@@ -9,7 +9,7 @@ use nalgebra::Vector3;
 
 /// The BEV's geometry: pixel (i, j) has its centre at `origin + (i + 0.5 − w/2)·cell·east
 /// − (j + 0.5 − h/2)·cell·north`, on the ground plane.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct BevFrame {
     pub origin: Vector3<f64>,
     /// Image right and image up, unit, in the ground plane.

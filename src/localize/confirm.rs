@@ -52,7 +52,7 @@ pub struct Confirmed {
 
 /// Weighs up to `n` contenders among the candidates (`tiles`, `peaks`, `margins` and `placed` per
 /// candidate; `chosen` the validation's pick). `covering(place)` lists the other gallery tiles
-/// covering a place and `verdict(contender, check)` aligns one check into a placement.
+/// covering a place and `verdicts(checks)` aligns each (contender, check) into a placement.
 #[allow(clippy::too_many_arguments)]
 pub fn confirm(
     tiles: &[usize],
@@ -64,7 +64,7 @@ pub fn confirm(
     tol_m: f64,
     n: usize,
     covering: impl Fn([f64; 2]) -> Vec<usize>,
-    verdict: impl Fn(usize, Check) -> Placement + Sync + Send,
+    verdicts: impl FnOnce(&[(usize, Check)]) -> Vec<Placement>,
 ) -> Confirmed {
     let contenders = validate::contenders(scores, placed, chosen, tol_m, n.max(1));
     let mut jobs: Vec<(usize, Check)> = Vec::new();
@@ -74,9 +74,9 @@ pub fn confirm(
         let cover = covering(placed[k].east_north);
         jobs.extend(cover.into_iter().map(|tile| (k, Check::Cover { tile })));
     }
-    let more = crate::par::map(jobs.len(), |j| {
-        let mut v = verdict(jobs[j].0, jobs[j].1);
-        if matches!(jobs[j].1, Check::Half { .. }) {
+    let mut more = verdicts(&jobs);
+    for (v, j) in more.iter_mut().zip(&jobs) {
+        if matches!(j.1, Check::Half { .. }) {
             // A half judges the contender's placement wherever it fell on the tile.
             v.footprint = [
                 f64::NEG_INFINITY,
@@ -85,8 +85,7 @@ pub fn confirm(
                 f64::INFINITY,
             ];
         }
-        v
-    });
+    }
     let weighed: Vec<Confirmed> = contenders
         .iter()
         .map(|&k| {
@@ -202,9 +201,12 @@ mod tests {
                 5.0,
                 n,
                 |_| Vec::new(),
-                |k, check| match check {
-                    Check::Half { half, .. } => at(halves[k][half]),
-                    Check::Cover { .. } => unreachable!("no covering tile"),
+                |checks| {
+                    let verdict = |&(k, check): &(usize, Check)| match check {
+                        Check::Half { half, .. } => at(halves[k][half]),
+                        Check::Cover { .. } => unreachable!("no covering tile"),
+                    };
+                    checks.iter().map(verdict).collect()
                 },
             )
         };

@@ -22,6 +22,7 @@ pub mod vggt_evidence;
 use crate::metrics::median;
 use crate::reconstruct::{Point, Reconstruction};
 use absolute::{AbsolutePose, Similarity2, TileGeo, locate};
+pub(crate) use aligner::Aligner;
 use aligner::*;
 use bev::{Bev, BevFrame, rasterise};
 use confirm::Check;
@@ -58,8 +59,10 @@ pub enum LocalizeError {
 }
 
 /// A gallery tile with its geography.
+#[derive(Clone, serde::Serialize, serde::Deserialize)]
 pub struct GalleryTile {
     pub id: String,
+    #[serde(with = "crate::par::rgb")]
     pub image: RgbImage,
     pub geo: TileGeo,
 }
@@ -106,7 +109,7 @@ pub struct LocalizeOptions {
 /// hypotheses, masked NCC of gradients), the learned one ([`matcher::learned`]: XFeat matches
 /// and RANSAC, the placement then scored by the same NCC without search), or both (the learned
 /// placement where its matches agree, the correlation's otherwise).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[cfg_attr(not(target_arch = "wasm32"), derive(clap::ValueEnum))]
 pub enum Matcher {
     Correlation,
@@ -187,7 +190,7 @@ impl LocalizeOptions {
 }
 
 /// One aligned and validated candidate.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub struct Candidate {
     pub tile: usize,
     pub retrieval: f32,
@@ -398,7 +401,7 @@ pub fn localize(
     laps.lap("retrieval");
     let registered = rec.registered();
     let halves = halves(&gw.points, registered[registered.len() / 2]);
-    let aligner = Aligner::new(o, &gw, tiles);
+    let aligner = Aligner::new(o, &gw, tiles, &halves);
     let mosaic = mosaic::Mosaic::new(tiles, tiles[0].geo.center);
     let mut query = Query {
         best: retrieved.best.clone(),
@@ -435,7 +438,7 @@ pub fn localize(
         let evidence = evidence.filter(|_| round == 0);
         let scored = score(&mut cands, tiles, evidence, o.validation);
         laps.lap("validation");
-        let confirmed = confirm_round(&aligner, &cands, &scored, &halves, &towards, &query.best, o);
+        let confirmed = confirm_round(&aligner, &cands, &scored, &towards, &query.best, o);
         // The gallery's mosaic judges the places the tiles alone cannot tell apart.
         let confirmed = match confirmed {
             Some(c) if o.mosaic => Some(overrule(

@@ -191,7 +191,6 @@ pub(super) fn confirm_round(
     aligner: &Aligner,
     cands: &[(Candidate, BevFrame)],
     scored: &Scored,
-    halves: &[Vec<Point>; 2],
     towards: &Vector3<f64>,
     best: &[(f32, f64)],
     o: &LocalizeOptions,
@@ -211,17 +210,33 @@ pub(super) fn confirm_round(
         agreement_tol_m(&tiles[cands[ci].0.tile].geo),
         o.contenders,
         |place| covering(tiles, g0.center, place, &taken, 3),
-        |k, check| {
-            let (tile, points) = match check {
-                Check::Half { tile, half } => (tile, &halves[half][..]),
-                Check::Cover { tile } => (tile, aligner.points()),
-            };
-            let job = Job {
-                tile,
-                meters_per_unit: cands[k].0.meters_per_unit,
-            };
-            let (c, f) = aligner.candidate(points, towards, job, best[tile].0, None, false);
-            placement(&c, &f, tiles, g0.center)
+        |checks| {
+            let work: Vec<RoundJob> = checks
+                .iter()
+                .map(|&(k, check)| {
+                    let (tile, drawn) = match check {
+                        Check::Half { tile, half } => (tile, Drawn::Half(half)),
+                        Check::Cover { tile } => (tile, Drawn::All),
+                    };
+                    let job = Job {
+                        tile,
+                        meters_per_unit: cands[k].0.meters_per_unit,
+                    };
+                    RoundJob {
+                        job,
+                        drawn,
+                        towards: *towards,
+                        retrieval: best[tile].0,
+                        earlier: None,
+                        alternatives: false,
+                    }
+                })
+                .collect();
+            let aligned = crate::par::jobs(aligner, &work);
+            aligned
+                .iter()
+                .map(|(c, f)| placement(c, f, tiles, g0.center))
+                .collect()
         },
     ))
 }

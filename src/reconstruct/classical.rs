@@ -4,7 +4,7 @@
 //! length refined when the clip has no FOV prior, the lens's radial distortion tried when it
 //! has no lens prior) → plane-sweep densification of the undistorted frames.
 
-use super::dense::{DenseOptions, DenseView, DepthMap, depth_map, fuse, neighbours};
+use super::dense::{DenseOptions, DenseView, DepthMap, DepthMaps, fuse, neighbours};
 use super::features::{Features, MatchOptions, OrbOptions, match_features, orb};
 use super::incremental::{PairGeometry, Settings, Sparse, register};
 use super::pose::{Intrinsics, Pose, Radial};
@@ -17,8 +17,10 @@ use super::{
     Clip, Engine, FrameReconstruction, Point, Progress, ReconstructError, Reconstruction, tracks,
 };
 use crate::metrics::median;
+use crate::par::Pixels;
 use crate::timings::Laps;
 use nalgebra::{Matrix3, Vector2, Vector3};
+use std::borrow::Cow;
 
 /// Shortest baseline, over the plane's distance, of a planar pair's homography pose; below it the
 /// pair is taken as a pure rotation.
@@ -164,20 +166,20 @@ impl ClassicalEngine {
         step("matching", 0.2)?;
         let ok: Vec<usize> = (0..n).filter(|&f| errors[f].is_none()).collect();
         let candidates = self.candidate_pairs(&ok, &feats);
-        let raw: Vec<Vec<(usize, usize)>> = crate::par::map(candidates.len(), |i| {
-            let (a, b) = candidates[i];
-            match_features(&feats[a], &feats[b], &self.options.matching)
-        });
+        let matching = PairMatches {
+            feats: Cow::Borrowed(&feats),
+            opts: self.options.matching.clone(),
+        };
+        let raw: Vec<Vec<(usize, usize)>> = crate::par::jobs(&matching, &candidates);
         laps.lap("matching");
 
         step("verification", 0.35)?;
         let intr = self.intrinsics(clip, &candidates, &raw, &uv)?;
-        let pairs: Vec<PairGeometry> = crate::par::map(candidates.len(), |i| {
-            self.verify(candidates[i], &raw[i], &uv, &intr)
-        })
-        .into_iter()
-        .flatten()
-        .collect();
+        let work: Vec<_> = candidates.iter().copied().zip(raw).collect();
+        let pairs: Vec<PairGeometry> = crate::par::jobs(&self.checks(&uv, intr), &work)
+            .into_iter()
+            .flatten()
+            .collect();
         self.unconnected(&pairs, &ok, &mut errors, &names);
         laps.lap("verification");
 
@@ -236,12 +238,21 @@ impl ClassicalEngine {
         names: &[String],
     ) -> (Vec<Features>, Vec<Vec<Vector2<f64>>>) {
         let o = &self.options;
-        let feats: Vec<Features> = crate::par::map(clip.frames.len(), |f| {
-            if errors[f].is_some() {
-                return Features::default();
-            }
-            orb(&image::imageops::grayscale(&clip.frames[f]), &o.orb)
-        });
+        let work = FrameFeatures {
+            frames: clip
+                .frames
+                .iter()
+                .map(|f| Pixels(Cow::Borrowed(f)))
+                .collect(),
+            orb: o.orb.clone(),
+        };
+        let todo: Vec<usize> = (0..clip.frames.len())
+            .filter(|&f| errors[f].is_none())
+            .collect();
+        let mut feats = vec![Features::default(); clip.frames.len()];
+        for (f, ft) in todo.iter().zip(crate::par::jobs(&work, &todo)) {
+            feats[*f] = ft;
+        }
         for (f, ft) in feats.iter().enumerate() {
             if errors[f].is_none() && ft.keypoints.len() < o.min_inliers {
                 errors[f] = Some(format!(
@@ -361,15 +372,61 @@ impl ClassicalEngine {
         near
     }
 
-    /// Epipolar verification of one pair and, with parallax, its relative pose.
-    fn verify(
-        &self,
-        frames: (usize, usize),
-        raw: &[(usize, usize)],
-        uv: &[Vec<Vector2<f64>>],
-        intr: &Intrinsics,
-    ) -> Option<PairGeometry> {
+    /// The epipolar verification of pairs of frames with keypoints `uv` under `intr`.
+    fn checks<'a>(&self, uv: &'a [Vec<Vector2<f64>>], intr: Intrinsics) -> PairChecks<'a> {
         let o = &self.options;
+        PairChecks {
+            uv: Cow::Borrowed(uv),
+            intr,
+            min_inliers: o.min_inliers,
+            epipolar_px: o.epipolar_px,
+            seed: o.seed,
+        }
+    }
+}
+
+/// The features' matching for [`crate::par::jobs`]: every frame's features and the options; a job
+/// is a pair of frames.
+#[derive(serde::Serialize, serde::Deserialize)]
+pub(crate) struct PairMatches<'a> {
+    feats: Cow<'a, [Features]>,
+    opts: MatchOptions,
+}
+
+impl crate::par::Jobs for PairMatches<'_> {
+    const STAGE: &'static str = "matching";
+    type Job = (usize, usize);
+    type Out = Vec<(usize, usize)>;
+    fn run(&self, &(a, b): &(usize, usize)) -> Vec<(usize, usize)> {
+        match_features(&self.feats[a], &self.feats[b], &self.opts)
+    }
+}
+
+/// The epipolar verification of pairs of frames: every frame's keypoints, the intrinsics and the
+/// thresholds; for [`crate::par::jobs`], a job is a pair and its raw matches.
+#[derive(serde::Serialize, serde::Deserialize)]
+pub(crate) struct PairChecks<'a> {
+    uv: Cow<'a, [Vec<Vector2<f64>>]>,
+    intr: Intrinsics,
+    min_inliers: usize,
+    epipolar_px: f64,
+    seed: u64,
+}
+
+impl crate::par::Jobs for PairChecks<'_> {
+    const STAGE: &'static str = "verification";
+    type Job = ((usize, usize), Vec<(usize, usize)>);
+    type Out = Option<PairGeometry>;
+    fn run(&self, (frames, raw): &Self::Job) -> Option<PairGeometry> {
+        self.verify(*frames, raw)
+    }
+}
+
+impl PairChecks<'_> {
+    /// Epipolar verification of one pair and, with parallax, its relative pose.
+    fn verify(&self, frames: (usize, usize), raw: &[(usize, usize)]) -> Option<PairGeometry> {
+        let (uv, intr) = (&self.uv, &self.intr);
+        let o = self;
         if raw.len() < o.min_inliers {
             return None;
         }
@@ -438,7 +495,9 @@ impl ClassicalEngine {
             planar,
         })
     }
+}
 
+impl ClassicalEngine {
     /// The camera the registration starts from: the clip's field of view, or the focal length
     /// under which the best-matched pairs verify best (bundle adjustment refines it); the clip's
     /// lens, else a pinhole (bundle adjustment tries a lens at the end).
@@ -455,7 +514,7 @@ impl ClassicalEngine {
         best.truncate(4);
         let inliers = |intr: &Intrinsics| {
             best.iter()
-                .filter_map(|&i| self.verify(candidates[i], &raw[i], uv, intr))
+                .filter_map(|&i| self.checks(uv, *intr).verify(candidates[i], &raw[i]))
                 .map(|p| p.inliers.len())
                 .sum::<usize>()
         };
@@ -528,8 +587,8 @@ impl ClassicalEngine {
             .unzip();
         let opts = &self.options.dense;
         let nbrs = neighbours(&views, opts.neighbours);
-        let maps: Vec<DepthMap> =
-            crate::par::map(views.len(), |i| depth_map(&views, i, &nbrs[i], opts));
+        let work = DepthMaps::new(&views, nbrs.clone(), opts);
+        let maps: Vec<DepthMap> = crate::par::jobs(&work, &(0..views.len()).collect::<Vec<_>>());
         let points = fuse(&views, &maps, &nbrs, opts)
             .into_iter()
             .map(|p| Point {
@@ -544,6 +603,26 @@ impl ClassicalEngine {
             depth[frames[i]] = Some((m.depth, m.scale));
         }
         (points, depth)
+    }
+}
+
+/// The ORB features' context for [`crate::par::jobs`]: the frames and the options; a job is a
+/// frame's index.
+#[derive(serde::Serialize, serde::Deserialize)]
+pub(crate) struct FrameFeatures<'a> {
+    frames: Vec<Pixels<'a>>,
+    orb: OrbOptions,
+}
+
+impl crate::par::Jobs for FrameFeatures<'_> {
+    const STAGE: &'static str = "features";
+    type Job = usize;
+    type Out = Features;
+    fn run(&self, &f: &usize) -> Features {
+        orb(
+            &image::imageops::grayscale(self.frames[f].0.as_ref()),
+            &self.orb,
+        )
     }
 }
 

@@ -11,6 +11,7 @@ use super::tracks::Tracks;
 use nalgebra::{Vector2, Vector3};
 
 /// A verified pair: inlier matches and, when the pair has parallax, its relative pose.
+#[derive(serde::Serialize, serde::Deserialize)]
 pub struct PairGeometry {
     pub frames: (usize, usize),
     pub inliers: Vec<(usize, usize)>,

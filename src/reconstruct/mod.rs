@@ -54,7 +54,7 @@ pub struct FrameReconstruction {
 }
 
 /// A coloured 3-D point in the local world with a confidence in [0, 1].
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Point {
     pub xyz: Vector3<f64>,
     pub rgb: [u8; 3],

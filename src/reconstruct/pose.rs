@@ -5,7 +5,7 @@ pub use crate::camera::Radial;
 use nalgebra::{Matrix3, Rotation3, Vector2, Vector3};
 
 /// World-to-camera transform: `x_cam = r · x_world + t`.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Pose {
     pub r: Matrix3<f64>,
     pub t: Vector3<f64>,
@@ -71,7 +71,7 @@ impl Pose {
 
 /// Intrinsics in pixels: focal length `f` (fx = fy), principal point and the lens's radial
 /// distortion. Pixel (i, j) covers [i, i+1) × [j, j+1), so its centre is (i + 0.5, j + 0.5).
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Intrinsics {
     pub f: f64,
     pub cx: f64,

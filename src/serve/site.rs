@@ -159,8 +159,9 @@ pub fn mime(path: &Path) -> &'static str {
 /// them equal), plus what only a header can say: no framing.
 pub const APP_CSP: &str = "default-src 'self'; script-src 'self' 'wasm-unsafe-eval'; worker-src 'self'; style-src 'self'; img-src 'self' data: blob: https:; media-src 'self' blob:; connect-src 'self' https:; object-src 'none'; base-uri 'none'; form-action 'none'";
 
-/// The headers a served file gets, beside its length. A scene's files and the models are data: they run
-/// nothing on the app's origin (a sandboxing CSP), and its HTML, SVG and XML are downloads.
+/// The headers a served file gets, beside its length. The app's files make the page cross-origin
+/// isolated. A scene's files and the models are data: they run nothing on the app's origin (a
+/// sandboxing CSP), and its HTML, SVG and XML are downloads.
 pub fn headers(served: &Served) -> Vec<(&'static str, String)> {
     let mut h = vec![
         ("X-Content-Type-Options", "nosniff".to_string()),
@@ -173,6 +174,10 @@ pub fn headers(served: &Served) -> Vec<(&'static str, String)> {
     match served.origin {
         Origin::App => {
             h.push(("Content-Type", mime.into()));
+            // Cross-origin isolation, which the page's worker pool needs for shared memory
+            // (www/pool.js); `credentialless` still lets the map load other sites' tiles.
+            h.push(("Cross-Origin-Opener-Policy", "same-origin".into()));
+            h.push(("Cross-Origin-Embedder-Policy", "credentialless".into()));
             h.push((
                 "Content-Security-Policy",
                 format!("{APP_CSP}; frame-ancestors 'none'"),
@@ -387,6 +392,14 @@ mod tests {
             get(&app, "Content-Security-Policy")
                 .unwrap()
                 .ends_with("frame-ancestors 'none'")
+        );
+        assert_eq!(
+            get(&app, "Cross-Origin-Embedder-Policy").as_deref(),
+            Some("credentialless")
+        );
+        assert_eq!(
+            get(&app, "Cross-Origin-Opener-Policy").as_deref(),
+            Some("same-origin")
         );
         assert_eq!(mime(Path::new("a/b.WASM")), "application/wasm");
     }

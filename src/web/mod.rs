@@ -1,8 +1,10 @@
 //! The wasm entry points (browser only): [`run`] is what the app's Web Worker calls, [`map`]
-//! draws the results on the page's Leaflet map, [`area`] the search area on it.
+//! draws the results on the page's Leaflet map, [`area`] the search area on it, [`pool`] runs a
+//! stage's jobs in the page's other workers.
 
 pub mod area;
 pub mod map;
+pub mod pool;
 pub mod run;
 mod vggt_engine;
 

@@ -7,10 +7,12 @@
 // /scene/vggt-tiny/), loads them again from browser storage, forgets them, and asks for a URL
 // that answers 404; drops two real photos (their EXIF gives the field of view and the drone's
 // GNSS) with a flight log but no video; last, in a browser without WebGPU, runs it on the CPU
-// fallback.
+// fallback. Between the first demo run and the rest, the demo runs again with 1, 2 and one worker
+// per core (www/pool.js): the results must be the same bytes, and the stages' times are logged
+// against UAVLOC_NATIVE_BIN's (a release build) native run of the same scene when it is given.
 // Usage: node tests/e2e/app.mjs UAVLOC_BIN SCENE_DIR SCREENSHOT.png
-import { spawn } from "node:child_process";
-import { writeFileSync, mkdirSync, copyFileSync, existsSync } from "node:fs";
+import { spawn, spawnSync } from "node:child_process";
+import { writeFileSync, readFileSync, mkdirSync, copyFileSync, existsSync } from "node:fs";
 import { dirname, join } from "node:path";
 import { tmpdir } from "node:os";
 import { chromium } from "playwright-core";
@@ -113,6 +115,7 @@ try {
   await page.screenshot({ path: shot, fullPage: true });
   console.log(`e2e: screenshot ${shot}`);
 
+  await poolRuns(page);
   await drawArea(page);
 
   // A "video" the browser cannot decode: a clear message, and the page still works.
@@ -156,6 +159,59 @@ async function learnedWeights(page) {
     await page.reload();
     await page.waitForFunction(() => document.getElementById("device").textContent.includes("uavloc"));
   }
+}
+
+// The demo rerun with 1, 2 and one worker per core: the same result (but its times), the
+// worker count said in the timings panel, and the stages' times beside the native ones.
+async function poolRuns(page) {
+  const runs = [];
+  for (const workers of ["1", "2", "auto"]) {
+    await page.selectOption("#workers", workers);
+    const t0 = Date.now();
+    await page.click("#run");
+    await runEnd(page);
+    const wall = (Date.now() - t0) / 1000;
+    const [dl] = await Promise.all([page.waitForEvent("download"), page.click("#export-json")]);
+    const result = JSON.parse(readFileSync(await dl.path(), "utf8"));
+    const note = await page.textContent("#timings-note");
+    const warnings = await page.$$eval("#messages li.warning", (l) => l.map((m) => m.textContent));
+    console.log(`e2e: workers ${workers}: ${wall.toFixed(1)} s, "${note}"${warnings.length ? `; warnings: ${warnings.join(" | ")}` : ""}`);
+    runs.push({ workers, wall, note, warnings, stages: result.stages, result });
+  }
+  const cores = await page.evaluate(() => navigator.hardwareConcurrency);
+  const isolated = await page.evaluate(() => self.crossOriginIsolated);
+  if (!isolated) fail("the page is not cross-origin isolated: the pool cannot start");
+  if (!runs[1].note.startsWith(`2 workers (${cores} cores); their memory `)) fail(`workers 2: the timings panel says "${runs[1].note}"`);
+  const mib = runs.map((r) => (r.note.match(/memory ([\d +]+) MiB/)?.[1] ?? "").split(" + ").filter(Boolean).map(Number));
+  console.log(`e2e: the pool's wasm memory (MiB): ${runs.map((r, i) => `${r.workers} w: ${mib[i].join(" + ") || "none"} = ${mib[i].reduce((a, b) => a + b, 0)}`).join("; ")}`);
+  if (mib.flat().some((m) => m >= 1024)) fail("a pool worker used 1 GiB or more");
+  if (runs.some((r) => r.warnings.some((w) => w.includes("pool worker")))) fail(`the pool failed: ${runs[1].warnings.join(" | ")}`);
+  const same = (r) => JSON.stringify({ ...r.result, stages: null, timings_ms: null });
+  for (const r of runs.slice(1)) {
+    if (same(r) !== same(runs[0])) fail(`the result with ${r.workers} workers differs from the single worker's`);
+  }
+  const native = nativeStages();
+  const names = runs[0].stages.map((s) => s.stage);
+  const cols = ["stage", ...(native ? ["native"] : []), ...runs.map((r) => `page, ${r.workers === "auto" ? cores : r.workers} w`)];
+  const row = (name, pick) => [name, ...(native ? [pick(native)] : []), ...runs.map((r) => pick(r.stages))];
+  const ms = (name) => (stages) => ((stages.find((s) => s.stage === name)?.ms ?? NaN) / 1000).toFixed(2);
+  const total = (stages) => (stages.reduce((a, s) => a + s.ms, 0) / 1000).toFixed(2);
+  const table = [cols, ...names.map((n) => row(n, ms(n))), row("total", total)];
+  console.log(`e2e: the demo's stages in seconds (${cores} cores):`);
+  for (const r of table) console.log(`e2e:   | ${r.join(" | ")} |`);
+}
+
+// The native release run of the demo's scene-xyz.json (UAVLOC_NATIVE_BIN): its result's stages.
+function nativeStages() {
+  const bin = process.env.UAVLOC_NATIVE_BIN;
+  if (!bin) return null;
+  const out = join(tmpdir(), "uavloc-e2e-native");
+  const r = spawnSync(bin, ["localize", join(sceneDir, "scene-xyz.json"), "--out", out], { encoding: "utf8" });
+  if (r.status !== 0) {
+    fail(`the native run failed: ${r.stderr}`);
+    return null;
+  }
+  return JSON.parse(readFileSync(join(out, "result.json"), "utf8")).stages;
 }
 
 // The page marks the end of a run on <body data-run="finished|failed">; a timeout says where

@@ -34,8 +34,50 @@ pub struct DenseView<'a> {
     pub depth_range: (f64, f64),
 }
 
+/// The depth maps' context for [`crate::par::jobs`]: the views (their frames travel as pixels),
+/// each one's source views and the options; a job is a reference view's index.
+#[derive(serde::Serialize, serde::Deserialize)]
+pub struct DepthMaps<'a> {
+    views: Vec<(crate::par::Pixels<'a>, Pose, Intrinsics, (f64, f64))>,
+    sources: Vec<Vec<usize>>,
+    opts: DenseOptions,
+}
+
+impl<'a> DepthMaps<'a> {
+    pub fn new(views: &[DenseView<'a>], sources: Vec<Vec<usize>>, opts: &DenseOptions) -> Self {
+        let view = |v: &DenseView<'a>| {
+            let rgb = crate::par::Pixels(std::borrow::Cow::Borrowed(v.rgb));
+            (rgb, v.pose, v.intr, v.depth_range)
+        };
+        DepthMaps {
+            views: views.iter().map(view).collect(),
+            sources,
+            opts: opts.clone(),
+        }
+    }
+}
+
+impl crate::par::Jobs for DepthMaps<'_> {
+    const STAGE: &'static str = "depth maps";
+    type Job = usize;
+    type Out = DepthMap;
+    fn run(&self, &reference: &usize) -> DepthMap {
+        let views: Vec<DenseView> = self
+            .views
+            .iter()
+            .map(|(rgb, pose, intr, depth_range)| DenseView {
+                rgb: &rgb.0,
+                pose: *pose,
+                intr: *intr,
+                depth_range: *depth_range,
+            })
+            .collect();
+        depth_map(&views, reference, &self.sources[reference], &self.opts)
+    }
+}
+
 /// Tuning of [`densify`].
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct DenseOptions {
     /// Downsampling factor of the depth maps relative to the frames (≥ 1).
     pub scale: u32,
@@ -71,7 +113,7 @@ impl Default for DenseOptions {
 }
 
 /// A per-frame depth map at `1/scale` of the frame's resolution, row-major.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct DepthMap {
     pub width: u32,
     pub height: u32,

@@ -24,7 +24,7 @@ pub use matching::*;
 use pyramid::*;
 
 /// A detected keypoint.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Keypoint {
     /// Full-resolution x in pixels, pixel-centre convention (pixel i has centre i + 0.5).
     pub x: f32,
@@ -42,7 +42,7 @@ pub struct Keypoint {
 }
 
 /// Keypoints and their 256-bit descriptors (`descriptors[k]` belongs to `keypoints[k]`).
-#[derive(Debug, Clone, Default, PartialEq)]
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Features {
     /// Keypoints in full-resolution pixel coordinates.
     pub keypoints: Vec<Keypoint>,
@@ -51,7 +51,7 @@ pub struct Features {
 }
 
 /// Parameters of [`orb`].
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct OrbOptions {
     /// Upper bound on the number of returned features.
     pub max_features: usize,
@@ -78,7 +78,7 @@ impl Default for OrbOptions {
 }
 
 /// Parameters of [`match_features`].
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct MatchOptions {
     /// Lowe ratio: keep a match only if best < ratio · second-best distance.
     pub ratio: f32,

@@ -34,7 +34,7 @@ use surface::*;
 type Cx = Complex<f32>;
 
 /// The similarity taking BEV pixels into tile pixels, `x_tile = scale·R(theta)·x_bev + t`.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Alignment {
     /// Rotation in radians, [0, 2π); R(θ) = [[cos, −sin], [sin, cos]] on (x right, y down).
     pub theta: f64,
