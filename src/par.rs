@@ -97,6 +97,7 @@ mod rgb_cow {
     use serde::{Deserializer, Serializer};
     use std::borrow::Cow;
 
+    #[allow(clippy::ptr_arg)] // The signature serde's `with` asks for.
     pub fn serialize<S: Serializer>(im: &Cow<'_, RgbImage>, s: S) -> Result<S::Ok, S::Error> {
         super::rgb::serialize(im, s)
     }
@@ -128,7 +129,7 @@ pub mod rgb {
     }
 }
 
-#[cfg(test)]
+#[cfg(all(test, not(target_arch = "wasm32")))]
 mod tests {
     use super::*;
     use serde::Deserialize;

@@ -3,6 +3,7 @@
 //! a winner elsewhere overrules the confirmed answer.
 
 use super::*;
+use std::borrow::Cow;
 
 /// Other local maxima of a tile's correlation surface that the mosaic weighs against its best.
 pub(super) const ALTERNATIVES: usize = 4;
@@ -152,6 +153,57 @@ enum Verdict {
 /// tile's (full pixels).
 type Hyp = (usize, Similarity2);
 
+/// Whether places `a` and `b` (BEV centres `centres`) are more than `tol_m` apart.
+fn apart(centres: &[[f64; 2]], tol_m: f64, a: usize, b: usize) -> bool {
+    let (ca, cb) = (centres[a], centres[b]);
+    (ca[0] - cb[0]).hypot(ca[1] - cb[1]) > tol_m
+}
+
+/// The gallery's renders under placements, for [`crate::par::jobs`]: a job is a placement.
+#[derive(serde::Serialize, serde::Deserialize)]
+pub(crate) struct Renders<'a> {
+    mosaic: Cow<'a, mosaic::Mosaic<'a>>,
+    samples: Cow<'a, mosaic::Samples>,
+}
+
+impl crate::par::Jobs for Renders<'_> {
+    const STAGE: &'static str = "mosaic renders";
+    type Job = mosaic::Placement;
+    type Out = Option<Vec<f32>>;
+    fn run(&self, p: &mosaic::Placement) -> Option<Vec<f32>> {
+        self.mosaic.render(&self.samples, p)
+    }
+}
+
+/// The duels of the places held (`ids`, each drawn), for [`crate::par::jobs`]: a job is a
+/// place, its answer its lead over each other place apart from it ([`mosaic::duel`]).
+#[derive(serde::Serialize, serde::Deserialize)]
+pub(crate) struct Duels<'a> {
+    grey: Cow<'a, [f32]>,
+    drawn: Cow<'a, [Option<Vec<f32>>]>,
+    centres: Cow<'a, [[f64; 2]]>,
+    tol_m: f64,
+    ids: Cow<'a, [usize]>,
+}
+
+impl crate::par::Jobs for Duels<'_> {
+    const STAGE: &'static str = "mosaic duels";
+    type Job = usize;
+    type Out = Vec<(usize, f64)>;
+    fn run(&self, &a: &usize) -> Vec<(usize, f64)> {
+        let (drawn, far) = (&self.drawn, |b| apart(&self.centres, self.tol_m, a, b));
+        self.ids
+            .iter()
+            .filter_map(|&b| match (&drawn[a], &drawn[b]) {
+                (Some(x), Some(y)) if a != b && far(b) => {
+                    mosaic::duel(&self.grey, x, y).map(|v| (b, v))
+                }
+                _ => None,
+            })
+            .collect()
+    }
+}
+
 /// Places rendered from the gallery's mosaic under one BEV (the chosen candidate's, drawn from
 /// the points at about [`mosaic::SAMPLES`] a side), and their duels.
 struct Court<'a> {
@@ -235,11 +287,6 @@ impl<'a> Court<'a> {
         [p[0] * x + p[1] * y + p[2], p[3] * x + p[4] * y + p[5]]
     }
 
-    pub(super) fn apart(&self, a: usize, b: usize) -> bool {
-        let (ca, cb) = (self.centres[a], self.centres[b]);
-        (ca[0] - cb[0]).hypot(ca[1] - cb[1]) > self.tol_m
-    }
-
     /// Renders the places of `new` that are apart from every place held; returns how many.
     pub(super) fn add(&mut self, new: &[Hyp]) -> usize {
         let mut fresh: Vec<(Hyp, [f64; 2])> = Vec::new();
@@ -255,9 +302,12 @@ impl<'a> Court<'a> {
                 fresh.push((*h, c));
             }
         }
-        let drawn = crate::par::map(fresh.len(), |i| {
-            self.m.render(&self.samples, &self.placement(&fresh[i].0))
-        });
+        let work = Renders {
+            mosaic: Cow::Borrowed(self.m),
+            samples: Cow::Borrowed(&self.samples),
+        };
+        let placements: Vec<_> = fresh.iter().map(|f| self.placement(&f.0)).collect();
+        let drawn = crate::par::jobs(&work, &placements);
         self.hyps.extend(fresh.iter().map(|f| f.0));
         self.centres.extend(fresh.iter().map(|f| f.1));
         self.drawn.extend(drawn);
@@ -271,17 +321,14 @@ impl<'a> Court<'a> {
             .filter(|&a| self.drawn[a].is_some())
             .collect();
         let n = ids.len();
-        let mut lead: Vec<Vec<(usize, f64)>> = crate::par::map(n, |i| {
-            let a = ids[i];
-            ids.iter()
-                .filter_map(|&b| match (&self.drawn[a], &self.drawn[b]) {
-                    (Some(x), Some(y)) if a != b && self.apart(a, b) => {
-                        mosaic::duel(&self.grey, x, y).map(|v| (b, v))
-                    }
-                    _ => None,
-                })
-                .collect()
-        });
+        let work = Duels {
+            grey: Cow::Borrowed(&self.grey),
+            drawn: Cow::Borrowed(&self.drawn),
+            centres: Cow::Borrowed(&self.centres),
+            tol_m: self.tol_m,
+            ids: Cow::Borrowed(&ids),
+        };
+        let mut lead: Vec<Vec<(usize, f64)>> = crate::par::jobs(&work, &ids);
         let key = |a: usize| {
             let wins = lead[a].iter().filter(|v| v.1 > 0.0).count();
             (wins, lead[a].iter().map(|v| v.1).sum::<f64>())

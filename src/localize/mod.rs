@@ -27,6 +27,8 @@ use aligner::*;
 use bev::{Bev, BevFrame, rasterise};
 use confirm::Check;
 use court::*;
+#[cfg(target_arch = "wasm32")]
+pub(crate) use court::{Duels, Renders};
 pub use evidence::{CandidateEvidence, Evidence};
 use geometry::*;
 use image::RgbImage;

@@ -27,14 +27,16 @@ const MIN_COVER: f64 = 0.3;
 pub type Placement = [f64; 6];
 
 /// The gallery's tiles around one origin.
+#[derive(Clone, serde::Serialize, serde::Deserialize)]
 pub struct Mosaic<'a> {
-    tiles: &'a [GalleryTile],
+    tiles: std::borrow::Cow<'a, [GalleryTile]>,
     /// Each tile's centre in metres east/north of the origin.
     centres: Vec<[f64; 2]>,
 }
 
 /// The BEV at the scoring resolution: the observed grey values and the full-resolution pixels
 /// per sample.
+#[derive(Clone, serde::Serialize, serde::Deserialize)]
 pub struct Samples {
     bev: Weighted,
     step: f64,
@@ -113,7 +115,10 @@ impl<'a> Mosaic<'a> {
                 [e, n]
             })
             .collect();
-        Mosaic { tiles, centres }
+        Mosaic {
+            tiles: std::borrow::Cow::Borrowed(tiles),
+            centres,
+        }
     }
 
     /// The gallery's locally normalised grey values under the BEV's observed samples at

@@ -51,7 +51,7 @@ fn run_job<C: Jobs + 'static>(ctx: &dyn Any, job: &[u8]) -> Result<Vec<u8>, Stri
 fn stage(name: &str) -> Result<(Decode, Run), String> {
     use crate::{
         gallery::Describe,
-        localize::Aligner,
+        localize::{Aligner, Duels, Renders},
         reconstruct::classical::{FrameFeatures, PairChecks, PairMatches},
         reconstruct::dense::DepthMaps,
     };
@@ -61,6 +61,8 @@ fn stage(name: &str) -> Result<(Decode, Run), String> {
     match name {
         n if n == Aligner::STAGE => Ok(of::<Aligner<'static>>()),
         n if n == Describe::STAGE => Ok(of::<Describe<'static>>()),
+        n if n == Renders::STAGE => Ok(of::<Renders<'static>>()),
+        n if n == Duels::STAGE => Ok(of::<Duels<'static>>()),
         n if n == DepthMaps::STAGE => Ok(of::<DepthMaps<'static>>()),
         n if n == FrameFeatures::STAGE => Ok(of::<FrameFeatures<'static>>()),
         n if n == PairMatches::STAGE => Ok(of::<PairMatches<'static>>()),

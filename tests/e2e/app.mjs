@@ -190,6 +190,7 @@ async function poolRuns(page) {
   for (const r of runs.slice(1)) {
     if (same(r) !== same(runs[0])) fail(`the result with ${r.workers} workers differs from the single worker's`);
   }
+  await page.evaluate(() => window.scrollTo(0, 0)); // The exports scrolled the page.
   const native = nativeStages();
   const names = runs[0].stages.map((s) => s.stage);
   const cols = ["stage", ...(native ? ["native"] : []), ...runs.map((r) => `page, ${r.workers === "auto" ? cores : r.workers} w`)];
@@ -230,6 +231,7 @@ async function runEnd(page) {
 // "Draw the search area", then a drag on the map: the four bounds filled in, one outline drawn.
 async function drawArea(page) {
   await page.click("#draw-area");
+  await page.locator("#map").scrollIntoViewIfNeeded();
   const box = await page.locator("#map").boundingBox();
   await page.mouse.move(box.x + 0.3 * box.width, box.y + 0.3 * box.height);
   await page.mouse.down();

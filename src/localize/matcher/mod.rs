@@ -41,7 +41,7 @@ impl Raster {
 }
 
 /// A single-channel f32 image, row-major.
-#[derive(Clone)]
+#[derive(Clone, serde::Serialize, serde::Deserialize)]
 pub(crate) struct Plane {
     pub w: usize,
     pub h: usize,
@@ -127,6 +127,7 @@ pub(crate) fn blur(p: &Plane, sigma: f32) -> Plane {
 
 /// A multi-channel image with a per-pixel weight, 1 = observed, 0 = unobserved (channel
 /// values are 0 there, so they are also "premultiplied" by the weight).
+#[derive(Clone, serde::Serialize, serde::Deserialize)]
 pub(crate) struct Weighted {
     pub chans: Vec<Plane>,
     pub weight: Plane,
