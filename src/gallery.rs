@@ -149,10 +149,7 @@ pub fn describe(
     let keys: Vec<String> = tiles.iter().map(descriptor_key).collect();
     let mut out: Vec<Option<Vec<f32>>> = keys.iter().map(|k| known(k)).collect();
     let missing: Vec<usize> = (0..tiles.len()).filter(|&i| out[i].is_none()).collect();
-    let work = Describe {
-        tiles: std::borrow::Cow::Borrowed(tiles),
-    };
-    let computed = crate::par::jobs(&work, &missing);
+    let computed = crate::par::jobs(&Describe::new(tiles), &missing);
     let mut new = Vec::with_capacity(missing.len());
     for (i, d) in missing.into_iter().zip(computed) {
         new.push((keys[i].clone(), d.clone()));
@@ -163,8 +160,16 @@ pub fn describe(
 
 /// The tile descriptors' context for [`crate::par::jobs`]: the tiles; a job is a tile's index.
 #[derive(serde::Serialize, serde::Deserialize)]
-pub(crate) struct Describe<'a> {
+pub struct Describe<'a> {
     tiles: std::borrow::Cow<'a, [GalleryTile]>,
+}
+
+impl<'a> Describe<'a> {
+    pub fn new(tiles: &'a [GalleryTile]) -> Self {
+        Describe {
+            tiles: std::borrow::Cow::Borrowed(tiles),
+        }
+    }
 }
 
 impl crate::par::Jobs for Describe<'_> {

@@ -80,3 +80,49 @@ fn bad_input_throws_a_message_naming_the_field() {
         "{e}"
     );
 }
+
+/// A pool worker's side of `par::jobs` (www/pool-worker.js calls these): a stage's context kept,
+/// a job run on it with the answer the stage gives in place; bad bytes and unknown stages named.
+#[wasm_bindgen_test]
+fn a_pool_worker_runs_a_stage_job_and_names_bad_input() {
+    use uavloc::gallery::Describe;
+    use uavloc::localize::{GalleryTile, absolute::TileGeo, matcher::tile_descriptor};
+    use uavloc::par::{self, Jobs};
+    use uavloc::web::pool::{pool_context, pool_job};
+    let tile = |k: u8| GalleryTile {
+        id: format!("t{k}"),
+        image: image::RgbImage::from_fn(64, 64, |x, y| {
+            image::Rgb([(x * 4) as u8 ^ k, (y * 4) as u8, 90])
+        }),
+        geo: TileGeo {
+            center: uavloc::geo::LatLon {
+                lat: 30.5,
+                lon: 114.3,
+            },
+            meters_per_pixel: 0.5,
+            width: 64,
+            height: 64,
+        },
+    };
+    let tiles = [tile(0), tile(7)];
+    let stage = Describe::STAGE;
+    pool_context(stage, &par::encode(&Describe::new(&tiles)).unwrap()).unwrap();
+    let answer = pool_job(stage, &par::encode(&1usize).unwrap()).unwrap();
+    let got: Vec<f32> = par::decode(&answer, "the answer").unwrap();
+    assert_eq!(got, tile_descriptor(&tiles[1].image));
+    let message = |e: wasm_bindgen::JsError| {
+        use wasm_bindgen::JsCast;
+        let v: JsValue = e.into();
+        String::from(v.unchecked_into::<js_sys::Error>().message())
+    };
+    let bad = message(pool_context("alignment", &[1, 2, 3]).unwrap_err());
+    assert!(
+        bad.starts_with("the alignment context: cannot decode 3 bytes"),
+        "{bad}"
+    );
+    let unknown = message(pool_job("nowhere", &[]).unwrap_err());
+    assert_eq!(unknown, "the pool runs no stage called \"nowhere\"");
+    // The context kept is gone with the bad one: a job then says so.
+    let gone = message(pool_job(stage, &par::encode(&0usize).unwrap()).unwrap_err());
+    assert_eq!(gone, "tile descriptors: no context was kept");
+}
