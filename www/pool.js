@@ -52,9 +52,7 @@ export async function startPool(size) {
     worker.onerror = (e) => {
       const why = e.message || "it stopped";
       writeText(new Uint8Array(data[w]), ctl, w, why);
-      Atomics.store(ctl, at(w), DEAD);
-      Atomics.add(ctl, 0, 1);
-      Atomics.notify(ctl, 0);
+      signal(ctl, w, DEAD);
       reject(new Error(`pool worker ${w + 1}: ${why}`));
     };
     worker.postMessage({ kind: "start", module, ctrl, data: data[w], index: w, port: channel.port1 }, [channel.port1]);
@@ -69,6 +67,18 @@ export async function startPool(size) {
     throw e;
   }
   return { size, handles: { ctrl, data, ports }, terminate };
+}
+
+// Sets mailbox `w`'s state and wakes the pipeline's worker.
+function signal(ctl, w, state) {
+  Atomics.store(ctl, at(w), state);
+  Atomics.add(ctl, 0, 1);
+  Atomics.notify(ctl, 0);
+}
+
+// In a pool worker: waits until the pipeline's worker has emptied mailbox `w`.
+function emptied(ctl, w) {
+  for (let s = Atomics.load(ctl, at(w)); s !== EMPTY; s = Atomics.load(ctl, at(w))) Atomics.wait(ctl, at(w), s);
 }
 
 function writeText(buf, ctl, w, text) {
@@ -155,23 +165,19 @@ export function answer(ctl, buf, w, bytes, memoryMiB) {
   Atomics.store(ctl, at(w) + 3, memoryMiB);
   let off = 0;
   do {
-    for (let s = Atomics.load(ctl, at(w)); s !== EMPTY; s = Atomics.load(ctl, at(w))) Atomics.wait(ctl, at(w), s);
+    emptied(ctl, w);
     const len = Math.min(buf.length, bytes.length - off);
     buf.set(bytes.subarray(off, off + len));
     Atomics.store(ctl, at(w) + 1, len);
     Atomics.store(ctl, at(w) + 2, bytes.length);
-    Atomics.store(ctl, at(w), READY);
-    Atomics.add(ctl, 0, 1);
-    Atomics.notify(ctl, 0);
+    signal(ctl, w, READY);
     off += len;
   } while (off < bytes.length);
 }
 
 // In a pool worker: reports a failure through mailbox `w`.
 export function failure(ctl, buf, w, text) {
-  for (let s = Atomics.load(ctl, at(w)); s !== EMPTY; s = Atomics.load(ctl, at(w))) Atomics.wait(ctl, at(w), s);
+  emptied(ctl, w);
   writeText(buf, ctl, w, text);
-  Atomics.store(ctl, at(w), FAILED);
-  Atomics.add(ctl, 0, 1);
-  Atomics.notify(ctl, 0);
+  signal(ctl, w, FAILED);
 }
