@@ -136,14 +136,20 @@ function checkedUrl() {
   return url;
 }
 
-// The gallery of the satellite form: the chosen GeoTIFF (its search area optional) or the XYZ
-// source (its search area required).
+// The gallery of the satellite form: the chosen GeoTIFF or COG URL (its search area optional:
+// a COG is read only inside it) or the WMS or XYZ source (its search area required).
 function satelliteForm() {
   const num = (id) => Number($(id).value);
   const bbox = { west: num("bb-w"), south: num("bb-s"), east: num("bb-e"), north: num("bb-n") };
   const noArea = ["bb-w", "bb-s", "bb-e", "bb-n"].some((id) => $(id).value === "");
   if (ortho) {
     const g = { kind: "geotiff", url: ortho.name, crop_px: num("xyz-crop"), stride_px: num("xyz-stride") };
+    return noArea ? g : { ...g, bbox };
+  }
+  const cog = $("cog-url").value.trim();
+  if (cog) {
+    if (!/^https?:\/\//.test(cog)) throw new Error("the COG URL must be http(s)://");
+    const g = { kind: "geotiff", url: cog, crop_px: num("xyz-crop"), stride_px: num("xyz-stride") };
     return noArea ? g : { ...g, bbox };
   }
   if (noArea) throw new Error("set the search area: type W, S, E, N, draw it on the map or use the map view");
@@ -326,6 +332,7 @@ function onWorker(m) {
   else if (m.kind === "ready") $("device").textContent = `uavloc ${version()} — pipeline worker ready`;
   else if (m.kind === "progress") setStage(m.stage, m.share);
   else if (m.kind === "warning") message(m.text, "warning");
+  else if (m.kind === "info") message(m.text, "info");
   else if (m.kind === "pool-broken") {
     if (pool) pool.broken = true;
     poolNote = "one worker after the pool failed (see the messages)";

@@ -1,4 +1,5 @@
-// The pipeline's Web Worker: fetches the gallery's XYZ tiles or GeoTIFF orthophoto (concurrency
+// The pipeline's Web Worker: fetches the gallery's XYZ tiles or GeoTIFF orthophoto (a COG URL by
+// range requests, as the wasm reader asks; the others with a concurrency
 // limit, timeout, retries but not on 403/404; failed tiles are reported and the run goes on with
 // what arrived), loads the VGGT
 // weights when that engine is chosen and XFeat's when the learned matcher is (www/weights.js), then runs the wasm pipeline with the tile
@@ -59,6 +60,36 @@ async function fetchTiles(sceneJson, files, base) {
     postMessage({ kind: "warning", text: `${failed.size} satellite images could not be fetched (XYZ tiles are left black, WMS candidates out: ${first}${failed.size > 3 ? "; …" : ""})` });
   }
   return failed;
+}
+
+// An orthophoto on a web server (a COG URL) is read by range requests from the wasm GeoTIFF
+// reader (src/scene/remote.rs), synchronously: a worker may block on an XMLHttpRequest. Throws
+// when the request fails; the reader checks the status and the sizes. `ranged` counts the GETs.
+const ranged = new Map();
+self.uavlocHttp = (method, url, first, last) => {
+  const x = new XMLHttpRequest();
+  x.open(method, url, false);
+  x.responseType = "arraybuffer";
+  x.timeout = 60000;
+  if (method === "GET") x.setRequestHeader("Range", `bytes=${first}-${last}`);
+  try {
+    x.send();
+  } catch (e) {
+    throw new Error(`${method} failed (${e.name}: the server is unreachable or too slow, does not let this site read it (CORS), or is plain http on another machine (the page reaches https and this machine only))`);
+  }
+  const body = x.response ? new Uint8Array(x.response) : new Uint8Array(0);
+  if (method === "GET") {
+    const seen = ranged.get(url) ?? { requests: 0, bytes: 0 };
+    ranged.set(url, { requests: seen.requests + 1, bytes: seen.bytes + body.length });
+  }
+  return { status: x.status, contentRange: x.getResponseHeader("Content-Range"), contentLength: x.getResponseHeader("Content-Length"), body };
+};
+
+// One line per orthophoto read by range requests in the last run.
+function rangedNote() {
+  const lines = [...ranged].map(([url, r]) => `${url}: ${r.requests} range requests, ${(r.bytes / 1024).toFixed(0)} KB`);
+  ranged.clear();
+  if (lines.length) postMessage({ kind: "info", text: `orthophoto read by range requests: ${lines.join("; ")}` });
 }
 
 // The weights this worker holds or is loading, by model ("vggt", "xfeat"): {key, promise of the
@@ -140,11 +171,14 @@ onmessage = async (e) => {
     await withXfeat(options);
     const failed = await fetchTiles(m.sceneJson, m.files, m.base);
     options.descriptors = await descriptorStore.load();
+    ranged.clear();
     const page = await runScene(m.sceneJson, m.files, failed, options, (stage, share) => postMessage({ kind: "progress", stage, share }));
+    rangedNote();
     await descriptorStore.save(page.descriptors);
     delete page.descriptors;
     postMessage({ kind: "done", page, ms: performance.now() - t0, poolMemory: self.uavlocPool?.memory() ?? null });
   } catch (err) {
+    rangedNote();
     postMessage({ kind: "error", text: String(err.message || err) });
   }
 };

@@ -37,7 +37,7 @@ pub struct Folder(pub std::path::PathBuf);
 impl SceneFiles for Folder {
     fn read(&self, rel: &str) -> Result<Vec<u8>, String> {
         if super::is_http(rel) {
-            return http_get(rel, MAX_FILE_BYTES);
+            return super::http_get(rel, MAX_FILE_BYTES);
         }
         if rel.contains("://") {
             return Err(format!("{rel}: only http(s) URLs are fetched"));
@@ -58,129 +58,6 @@ impl SceneFiles for Folder {
             ));
         }
         read_regular(&real, MAX_FILE_BYTES).map_err(|e| format!("{rel:?}: {e}"))
-    }
-}
-
-/// The largest file read by range requests (only the parts a window needs are fetched).
-#[cfg(not(target_arch = "wasm32"))]
-const MAX_REMOTE_BYTES: u64 = 64 << 30;
-
-/// The native http(s) client: 10 s to connect, 60 s a request, 3 redirects.
-#[cfg(not(target_arch = "wasm32"))]
-fn agent() -> ureq::Agent {
-    use std::time::Duration;
-    ureq::builder()
-        .timeout_connect(Duration::from_secs(10))
-        .timeout(Duration::from_secs(60))
-        .redirects(3)
-        .build()
-}
-
-/// A failed request in one line: the status that is not 2xx, or the transport's error.
-#[cfg(not(target_arch = "wasm32"))]
-fn ureq_error(e: ureq::Error) -> String {
-    match e {
-        ureq::Error::Status(code, r) => format!("HTTP {code} {}", r.status_text()),
-        ureq::Error::Transport(t) => t.to_string(),
-    }
-}
-
-/// GETs `url` (a tile, a WMS GetMap) natively: 10 s to connect, 60 s in all, at most `limit`
-/// bytes; an answer other than 2xx is an error naming its status.
-#[cfg(not(target_arch = "wasm32"))]
-pub fn http_get(url: &str, limit: u64) -> Result<Vec<u8>, String> {
-    use std::io::Read;
-    let r = agent().get(url).call().map_err(ureq_error)?;
-    let mut bytes = Vec::new();
-    r.into_reader()
-        .take(limit + 1)
-        .read_to_end(&mut bytes)
-        .map_err(|e| format!("{url}: {e}"))?;
-    if bytes.len() as u64 > limit {
-        return Err(format!("{url}: the answer is over {limit} bytes"));
-    }
-    Ok(bytes)
-}
-
-/// A file on a web server read by range requests (a Cloud-Optimized GeoTIFF): its size from a
-/// first one-byte request, then `Range: bytes=a-b` for each run of blocks the reader needs. A
-/// server that ignores ranges (answers 200) is refused: the file would be sent whole each time.
-#[cfg(not(target_arch = "wasm32"))]
-pub struct HttpFile {
-    url: String,
-    size: u64,
-    agent: ureq::Agent,
-}
-
-#[cfg(not(target_arch = "wasm32"))]
-impl HttpFile {
-    pub fn open(url: &str) -> Result<HttpFile, String> {
-        let mut f = HttpFile {
-            url: url.into(),
-            size: 0,
-            agent: agent(),
-        };
-        let r = f.range(0, 1)?;
-        let total = r
-            .header("Content-Range")
-            .and_then(|v| v.rsplit('/').next())
-            .and_then(|t| t.trim().parse::<u64>().ok())
-            .ok_or_else(|| {
-                format!("{url}: the answer to a range request has no Content-Range size")
-            })?;
-        if total > MAX_REMOTE_BYTES {
-            return Err(format!(
-                "{url}: {total} bytes is over the {} GiB limit",
-                MAX_REMOTE_BYTES >> 30
-            ));
-        }
-        f.size = total;
-        Ok(f)
-    }
-
-    /// A `206 Partial Content` answer for `start..start + len`.
-    fn range(&self, start: u64, len: u64) -> Result<ureq::Response, String> {
-        let url = &self.url;
-        let r = self
-            .agent
-            .get(url)
-            .set("Range", &format!("bytes={start}-{}", start + len - 1))
-            .call()
-            .map_err(|e| format!("{url}: {}", ureq_error(e)))?;
-        if r.status() != 206 {
-            return Err(format!(
-                "{url}: the server answered a range request with HTTP {} instead of 206; \
-                 download the file beside scene.json",
-                r.status()
-            ));
-        }
-        Ok(r)
-    }
-}
-
-#[cfg(not(target_arch = "wasm32"))]
-impl super::geotiff::ByteSource for HttpFile {
-    fn size(&self) -> u64 {
-        self.size
-    }
-
-    fn read_at(&self, start: u64, len: usize) -> Result<Vec<u8>, String> {
-        use std::io::Read;
-        let mut bytes = Vec::with_capacity(len);
-        self.range(start, len as u64)?
-            .into_reader()
-            .take(len as u64 + 1)
-            .read_to_end(&mut bytes)
-            .map_err(|e| format!("{}: {e}", self.url))?;
-        if bytes.len() != len {
-            return Err(format!(
-                "{}: asked for bytes {start}..{}, got {}",
-                self.url,
-                start + len as u64,
-                bytes.len()
-            ));
-        }
-        Ok(bytes)
     }
 }
 
@@ -435,7 +312,8 @@ pub fn load_from(
 }
 
 /// A `geotiff` gallery's orthophoto over its bbox, at its resolution's overview: natively, an
-/// http(s) URL is read by range requests ([`HttpFile`]); otherwise the file is read whole.
+/// http(s) URL is read by range requests ([`super::HttpFile`], natively and in the page's
+/// worker); otherwise the file is read whole.
 fn read_ortho(
     files: &dyn SceneFiles,
     src: &super::GeotiffSource,
@@ -444,9 +322,8 @@ fn read_ortho(
         bbox: src.bbox,
         mpp: src.meters_per_pixel,
     };
-    #[cfg(not(target_arch = "wasm32"))]
     if super::is_http(&src.url) {
-        let remote = HttpFile::open(&src.url)?;
+        let remote = super::HttpFile::open(&src.url)?;
         return super::geotiff::read_from(&remote, &src.url, &want).map_err(|e| e.to_string());
     }
     let bytes = files.read(&src.url)?;

@@ -9,6 +9,7 @@ mod check;
 pub mod exif;
 mod files;
 pub mod geotiff;
+mod remote;
 pub mod srt;
 pub mod wms;
 pub mod xyz;
@@ -18,11 +19,14 @@ use crate::geo::{BBox, LatLon};
 use serde::{Deserialize, Serialize};
 
 #[cfg(not(target_arch = "wasm32"))]
-pub use files::{Folder, HttpFile, load, read_regular};
+pub use files::{Folder, load, read_regular};
 pub use files::{
     LoadedScene, MAX_FILE_BYTES, MAX_IMAGE_PIXELS, MIN_FRAME_SIDE, Memory, SceneFiles, decode,
     load_from,
 };
+pub use remote::HttpFile;
+#[cfg(not(target_arch = "wasm32"))]
+use remote::http_get;
 
 /// Whether a scene path is an `http(s)://` URL (fetched) rather than a file of the scene.
 pub fn is_http(url: &str) -> bool {

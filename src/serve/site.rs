@@ -156,8 +156,9 @@ pub fn mime(path: &Path) -> &'static str {
 }
 
 /// The app's Content-Security-Policy (the `<meta>` in index.html says the same, and a test keeps
-/// them equal), plus what only a header can say: no framing.
-pub const APP_CSP: &str = "default-src 'self'; script-src 'self' 'wasm-unsafe-eval'; worker-src 'self'; style-src 'self'; img-src 'self' data: blob: https:; media-src 'self' blob:; connect-src 'self' https:; object-src 'none'; base-uri 'none'; form-action 'none'";
+/// them equal), plus what only a header can say: no framing. Other servers are reached over
+/// https, or over plain http on this machine only (a tile, WMS or COG server on the laptop).
+pub const APP_CSP: &str = "default-src 'self'; script-src 'self' 'wasm-unsafe-eval'; worker-src 'self'; style-src 'self'; img-src 'self' data: blob: https: http://localhost:* http://127.0.0.1:*; media-src 'self' blob:; connect-src 'self' https: http://localhost:* http://127.0.0.1:*; object-src 'none'; base-uri 'none'; form-action 'none'";
 
 /// The headers a served file gets, beside its length. The app's files make the page cross-origin
 /// isolated. A scene's files and the models are data: they run nothing on the app's origin (a

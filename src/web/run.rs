@@ -21,12 +21,14 @@ fn js_err(e: impl std::fmt::Display) -> JsValue {
 
 /// The files a gallery needs beside the scene's own: an `xyz` scene's tiles as `[{z, x, y, url}]`
 /// (`url` is the filled-in template, the key under which `runScene` expects the tile), a
-/// `geotiff` scene's orthophoto as `[{url}]`; empty for a `tiles` gallery.
+/// `geotiff` scene's orthophoto beside scene.json as `[{url}]` (one on a web server is read by
+/// range requests: none); empty for a `tiles` gallery.
 #[wasm_bindgen(js_name = xyzTiles)]
 pub fn xyz_tiles(scene_json: &str) -> Result<JsValue, JsValue> {
     let s = scene::Scene::from_json(scene_json, "scene.json").map_err(js_err)?;
     let out: Vec<serde_json::Value> = match &s.gallery {
         SceneGallery::Tiles { .. } => Vec::new(),
+        SceneGallery::Geotiff(src) if scene::is_http(&src.url) => Vec::new(),
         SceneGallery::Geotiff(src) => vec![serde_json::json!({"url": src.url})],
         SceneGallery::Wms(src) => scene::wms::candidates(src)
             .map_err(|e| js_err(format!("gallery.{e}")))?

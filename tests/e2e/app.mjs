@@ -6,8 +6,8 @@
 // browser storage); then runs the demo with the VGGT engine on the vggt-tiny fixture's weights (served under
 // /scene/vggt-tiny/), loads them again from browser storage, forgets them, and asks for a URL
 // that answers 404; drops two real photos (their EXIF gives the field of view and the drone's
-// GNSS) with a flight log but no video; last, in a browser without WebGPU, runs it on the CPU
-// fallback. Between the first demo run and the rest, the demo runs again with 1, 2 and one worker
+// GNSS) with a flight log but no video; reads an orthophoto on another server by range requests
+// (tests/e2e/cog.mjs); last, in a browser without WebGPU, runs it on the CPU fallback. Between the first demo run and the rest, the demo runs again with 1, 2 and one worker
 // per core (www/pool.js): the results must be the same bytes, and the stages' times are logged
 // against UAVLOC_NATIVE_BIN's (a release build) native run of the same scene when it is given.
 // Usage: node tests/e2e/app.mjs UAVLOC_BIN SCENE_DIR SCREENSHOT.png
@@ -16,6 +16,7 @@ import { writeFileSync, readFileSync, mkdirSync, copyFileSync, existsSync } from
 import { dirname, join } from "node:path";
 import { tmpdir } from "node:os";
 import { chromium } from "playwright-core";
+import { cogRun } from "./cog.mjs";
 
 const [bin, sceneDir, shot] = process.argv.slice(2);
 if (!bin || !sceneDir || !shot) {
@@ -134,6 +135,7 @@ try {
   await learnedWeights(page);
   await vggtRun(page);
   await photoMetadata(page);
+  await cogRun(browser, { bin, synthBin: process.env.UAVLOC_NATIVE_BIN || bin, runEnd, fail });
   const real = consoleErrors.filter((e) => !e.includes("favicon"));
   if (real.length) console.log(`e2e: console errors: ${real.join(" | ")}`);
   await cpuFallback();

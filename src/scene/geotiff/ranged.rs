@@ -6,8 +6,8 @@
 use std::collections::HashMap;
 use std::io::{self, Read, Seek, SeekFrom};
 
-/// Bytes read at any offset: a file in memory, or (natively) an http(s) URL read by range
-/// requests (`scene::files::HttpFile`).
+/// Bytes read at any offset: a file in memory, or an http(s) URL read by range
+/// requests (`scene::HttpFile`).
 pub trait ByteSource {
     /// The file's length in bytes.
     fn size(&self) -> u64;
