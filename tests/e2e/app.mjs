@@ -11,12 +11,13 @@
 // per core (www/pool.js): the results must be the same bytes, and the stages' times are logged
 // against UAVLOC_NATIVE_BIN's (a release build) native run of the same scene when it is given.
 // Usage: node tests/e2e/app.mjs UAVLOC_BIN SCENE_DIR SCREENSHOT.png
-import { spawn, spawnSync } from "node:child_process";
+import { spawnSync } from "node:child_process";
 import { writeFileSync, readFileSync, mkdirSync, copyFileSync, existsSync } from "node:fs";
 import { dirname, join } from "node:path";
 import { tmpdir } from "node:os";
 import { chromium } from "playwright-core";
 import { cogRun } from "./cog.mjs";
+import { serve } from "./serve.mjs";
 
 const [bin, sceneDir, shot] = process.argv.slice(2);
 if (!bin || !sceneDir || !shot) {
@@ -40,17 +41,8 @@ if (!fixture) {
 mkdirSync(join(sceneDir, "vggt-tiny"), { recursive: true });
 copyFileSync(join(fixture, "weights.safetensors"), join(sceneDir, "vggt-tiny/weights.safetensors"));
 
-const server = spawn(bin, ["serve", "--port", "0", "--scene", sceneDir], { stdio: ["ignore", "pipe", "inherit"], detached: true });
-const url = await new Promise((resolve, reject) => {
-  let out = "";
-  server.stdout.on("data", (d) => {
-    out += d;
-    const m = out.match(/http:\/\/[^\s]+/);
-    if (m) resolve(m[0]);
-  });
-  server.on("exit", (c) => reject(new Error(`uavloc serve exited with ${c}`)));
-  setTimeout(() => reject(new Error("uavloc serve printed no URL in 20 s")), 20000);
-});
+const { child: server, url: served } = serve(bin, sceneDir);
+const url = await served;
 console.log(`e2e: app at ${url}`);
 
 // WebGPU needs --enable-unsafe-webgpu here (SwiftShader); without it there is no adapter.
@@ -180,6 +172,7 @@ async function poolRuns(page) {
     console.log(`e2e: workers ${workers}: ${wall.toFixed(1)} s, "${note}"${warnings.length ? `; warnings: ${warnings.join(" | ")}` : ""}`);
     runs.push({ workers, wall, note, warnings, stages: result.stages, result });
   }
+  await poolDeath(page, runs[0].result);
   const cores = await page.evaluate(() => navigator.hardwareConcurrency);
   const isolated = await page.evaluate(() => self.crossOriginIsolated);
   if (!isolated) fail("the page is not cross-origin isolated: the pool cannot start");
@@ -193,6 +186,20 @@ async function poolRuns(page) {
     if (same(r) !== same(runs[0])) fail(`the result with ${r.workers} workers differs from the single worker's`);
   }
   await page.evaluate(() => window.scrollTo(0, 0)); // The exports scrolled the page.
+  // A browser that does not say how many cores it has, or says one: one worker, and why.
+  const fallback = await page.evaluate(async () => {
+    const { poolSize } = await import("/www/pool.js");
+    const say = (n) => Object.defineProperty(navigator, "hardwareConcurrency", { get: () => n, configurable: true });
+    say(undefined);
+    const none = poolSize("auto");
+    say(1);
+    const one = poolSize("auto");
+    delete navigator.hardwareConcurrency;
+    return [none, one];
+  });
+  console.log(`e2e: the pool without a core count: ${fallback.map((f) => `${f.size}: "${f.note}"`).join("; ")}`);
+  if (fallback[0].size !== 1 || !fallback[0].note.includes("does not say how many cores")) fail(`hardwareConcurrency undefined: ${JSON.stringify(fallback[0])}`);
+  if (fallback[1].size !== 1 || !fallback[1].note.includes("reports one core")) fail(`hardwareConcurrency 1: ${JSON.stringify(fallback[1])}`);
   const native = nativeStages();
   const names = runs[0].stages.map((s) => s.stage);
   const cols = ["stage", ...(native ? ["native"] : []), ...runs.map((r) => `page, ${r.workers === "auto" ? cores : r.workers} w`)];
@@ -202,6 +209,30 @@ async function poolRuns(page) {
   const table = [cols, ...names.map((n) => row(n, ms(n))), row("total", total)];
   console.log(`e2e: the demo's stages in seconds (${cores} cores):`);
   for (const r of table) console.log(`e2e:   | ${r.join(" | ")} |`);
+}
+
+// A pool worker that dies during the alignment (an uncaught error in it, as the page sees an
+// out-of-memory or a crash): the run finishes in the pipeline's worker with a warning naming the
+// stage and the worker, and gives the same result.
+async function poolDeath(page, single) {
+  await page.selectOption("#workers", "2");
+  await page.click("#run");
+  await page.waitForFunction(() => /^alignment/.test(document.getElementById("stage").textContent), null, { timeout: RUN_TIMEOUT_MS, polling: 200 });
+  const pool = page.workers().filter((w) => w.url().endsWith("/pool-worker.js"));
+  if (pool.length !== 2) return fail(`expected 2 pool workers, found ${pool.length}`);
+  await pool[0].evaluate(() => setTimeout(() => { throw new Error("e2e: this pool worker dies"); }));
+  await runEnd(page);
+  const stage = await page.textContent("#stage");
+  const warnings = await page.$$eval("#messages li.warning", (l) => l.map((m) => m.textContent));
+  const [dl] = await Promise.all([page.waitForEvent("download"), page.click("#export-json")]);
+  const result = JSON.parse(readFileSync(await dl.path(), "utf8"));
+  const note = await page.textContent("#timings-note");
+  console.log(`e2e: a pool worker dies: "${stage}"; ${warnings.join(" | ")}; "${note}"`);
+  if (!stage.startsWith("finished")) return fail(`the run did not finish after a pool worker died: ${stage}`);
+  if (!warnings.some((w) => /^stage \S.*: pool worker 1 of 2 died \(.*e2e: this pool worker dies.*\): the rest of the run is in one worker$/.test(w))) fail(`no warning naming the stage and the dead worker: ${warnings.join(" | ")}`);
+  if (!note.startsWith("one worker after the pool failed")) fail(`the timings panel says "${note}" after the pool failed`);
+  const same = (r) => JSON.stringify({ ...r, stages: null, timings_ms: null });
+  if (same(result) !== same(single)) fail("the result after a pool worker died differs from the single worker's");
 }
 
 // The native release run of the demo's scene-xyz.json (UAVLOC_NATIVE_BIN): its result's stages.

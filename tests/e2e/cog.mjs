@@ -4,11 +4,12 @@
 // the scene's gallery names the file's URL and a search area. The run must place the flyover,
 // every GET must be answered 206, and less than the whole file may be sent. Then the satellite
 // form's COG URL, pointed at a path of that server that ignores ranges, must give a clear error.
-import { spawn, spawnSync } from "node:child_process";
+import { spawnSync } from "node:child_process";
 import { createServer } from "node:http";
 import { readFileSync, writeFileSync, readdirSync, mkdtempSync } from "node:fs";
 import { join } from "node:path";
 import { tmpdir } from "node:os";
+import { serve } from "./serve.mjs";
 
 // Serves `file` at /ortho.tif (ranges honoured) and /whole.tif (ranges ignored) to any origin.
 function rangeServer(file) {
@@ -33,22 +34,6 @@ function rangeServer(file) {
   });
   return new Promise((resolve) => server.listen(0, "127.0.0.1", () =>
     resolve({ server, log, base: `http://127.0.0.1:${server.address().port}` })));
-}
-
-// `uavloc serve --scene dir` on a free port: its URL.
-function serve(bin, dir) {
-  const child = spawn(bin, ["serve", "--port", "0", "--scene", dir], { stdio: ["ignore", "pipe", "inherit"], detached: true });
-  const url = new Promise((resolve, reject) => {
-    let out = "";
-    child.stdout.on("data", (d) => {
-      out += d;
-      const m = out.match(/http:\/\/[^\s]+/);
-      if (m) resolve(m[0]);
-    });
-    child.on("exit", (c) => reject(new Error(`uavloc serve exited with ${c}`)));
-    setTimeout(() => reject(new Error("uavloc serve printed no URL in 20 s")), 20000);
-  });
-  return { child, url };
 }
 
 // The ground truth's extent, 100 m wider on each side (about 350 m of the world's 600 m rows).
