@@ -148,11 +148,8 @@ async fn bad_input_is_named() {
     assert!(e.starts_with("x.zip:"), "{e}");
 }
 
-/// An orthophoto as the page gets it (a `.tif` dropped beside a clip): the flyover of the
-/// native test (`tests/localize.rs`) on its world as one UTM GeoTIFF is placed in the browser
-/// too, and the same file cut short is named, not a panic.
-#[wasm_bindgen_test]
-async fn a_geotiff_orthophoto_is_a_gallery_in_the_browser() {
+/// The seed-2 flyover with its world as one UTM orthophoto (ortho.tif, scene-geotiff.json).
+fn flyover_world() -> uavloc::synth::Files {
     let cfg = uavloc::synth::SynthConfig {
         seed: 2,
         trajectory: uavloc::synth::Trajectory::Flyover,
@@ -160,30 +157,23 @@ async fn a_geotiff_orthophoto_is_a_gallery_in_the_browser() {
         geotiff: true,
         ..Default::default()
     };
-    let (_, f) = uavloc::synth::generate_files(&cfg).expect("geotiff scene");
+    uavloc::synth::generate_files(&cfg)
+        .expect("geotiff scene")
+        .1
+}
+
+/// An orthophoto as the page gets it (a `.tif` dropped beside a clip): the flyover of the
+/// native test (`tests/localize.rs`) on its world as one UTM GeoTIFF is placed in the browser
+/// too, and the same file cut short is named, not a panic.
+#[wasm_bindgen_test]
+async fn a_geotiff_orthophoto_is_a_gallery_in_the_browser() {
+    let f = flyover_world();
     let text = String::from_utf8(f["scene-geotiff.json"].clone()).unwrap();
     let files = Map::new();
     for (k, v) in &f {
         files.set(&k.as_str().into(), &Uint8Array::from(&v[..]));
     }
-    let t = web_time::Instant::now();
-    let page = uavloc::web::run::run_scene(
-        &text,
-        files.clone(),
-        Map::new(),
-        JsValue::UNDEFINED,
-        Function::new_no_args(""),
-    )
-    .await
-    .unwrap_or_else(|e| panic!("runScene: {e:?}"));
-    let m: serde_json::Value =
-        serde_wasm_bindgen::from_value(Reflect::get(&page, &"metrics".into()).unwrap()).unwrap();
-    log(&format!(
-        "geotiff gallery: runScene in {:.1} s, metrics {m}",
-        t.elapsed().as_secs_f64()
-    ));
-    assert!(m["gpe_m"]["median"].as_f64().unwrap() <= 3.0, "{m}");
-    assert!(m["he_deg"]["median"].as_f64().unwrap() <= 1.0, "{m}");
+    placed(&text, files.clone(), "geotiff").await;
     let tif = &f["ortho.tif"];
     files.set(
         &"ortho.tif".into(),
@@ -194,4 +184,75 @@ async fn a_geotiff_orthophoto_is_a_gallery_in_the_browser() {
         e.contains("gallery.url") && e.contains("ortho.tif: truncated"),
         "{e}"
     );
+}
+
+/// A WMS gallery in the browser: the same flyover's world asked of a WMS on the orthophoto's
+/// grid. The worker fetches a WMS like XYZ tiles (the demo's path); here each GetMap URL's
+/// answer is given as fetched, a PNG of that candidate's ground cut from the orthophoto, so what
+/// runs in the browser is the rest: the GetMap URLs, each answer checked and decoded, the
+/// candidates, the localization. (`tests/wms.rs` asks a real WMS natively.)
+#[wasm_bindgen_test]
+async fn a_wms_gallery_is_read_in_the_browser() {
+    use uavloc::scene::{self, geotiff, wms};
+    let f = flyover_world();
+    let mut s: serde_json::Value = serde_json::from_slice(&f["scene-geotiff.json"]).unwrap();
+    let ortho = geotiff::read(&f["ortho.tif"], "ortho.tif").expect("ortho.tif");
+    let parsed = scene::Scene::from_json(&s.to_string(), "scene.json").unwrap();
+    let scene::Gallery::Geotiff(own) = &parsed.gallery else {
+        panic!("not a geotiff gallery")
+    };
+    let mpp = geotiff::candidates(own, &ortho).unwrap()[0].meters_per_pixel;
+    s["gallery"] = serde_json::json!({
+        "kind": "wms", "url": "https://wms.example/wms", "layers": "ortho", "crs": "EPSG:3857",
+        "bbox": geotiff::extent(&ortho).unwrap(), "crop_px": own.crop_px,
+        "stride_px": own.stride_px, "meters_per_pixel": mpp,
+    });
+    let truth = s["ground_truth"]["tile_id"]
+        .as_str()
+        .unwrap()
+        .replacen('g', "w", 1);
+    s["ground_truth"]["tile_id"] = truth.into();
+    let text = s.to_string();
+    let scene::Gallery::Wms(src) = scene::Scene::from_json(&text, "scene.json")
+        .unwrap()
+        .gallery
+    else {
+        panic!("not a wms gallery")
+    };
+    let files = Map::new();
+    for (k, v) in &f {
+        files.set(&k.as_str().into(), &Uint8Array::from(&v[..]));
+    }
+    for fp in wms::candidates(&src).unwrap() {
+        let img = geotiff::cut(&ortho, &fp)
+            .unwrap_or_else(|| image::RgbImage::new(fp.width_px, fp.height_px));
+        let mut png = std::io::Cursor::new(Vec::new());
+        img.write_to(&mut png, image::ImageFormat::Png).unwrap();
+        let url = wms::getmap_url(&src, &fp);
+        files.set(&url.as_str().into(), &Uint8Array::from(&png.get_ref()[..]));
+    }
+    placed(&text, files, "wms").await;
+}
+
+/// Runs the scene and checks that its flyover is placed (position within 3 m, heading within 1°,
+/// medians); logs the time and the metrics.
+async fn placed(text: &str, files: Map, label: &str) {
+    let t = web_time::Instant::now();
+    let page = uavloc::web::run::run_scene(
+        text,
+        files,
+        Map::new(),
+        JsValue::UNDEFINED,
+        Function::new_no_args(""),
+    )
+    .await
+    .unwrap_or_else(|e| panic!("runScene: {e:?}"));
+    let m: serde_json::Value =
+        serde_wasm_bindgen::from_value(Reflect::get(&page, &"metrics".into()).unwrap()).unwrap();
+    log(&format!(
+        "{label} gallery: runScene in {:.1} s, metrics {m}",
+        t.elapsed().as_secs_f64()
+    ));
+    assert!(m["gpe_m"]["median"].as_f64().unwrap() <= 3.0, "{m}");
+    assert!(m["he_deg"]["median"].as_f64().unwrap() <= 1.0, "{m}");
 }

@@ -1,7 +1,8 @@
 //! Browser test of XFeat on WebGPU (wasm-pack test --headless --chrome --release): the burn
 //! port on burn's wgpu backend reproduces the official PyTorch outputs of
 //! `tests/data/xfeat/reference.safetensors` (dense maps within 1e-3 of their largest value,
-//! keypoint sets, scores and descriptors), through the asynchronous read. LighterGlue's browser
+//! keypoint sets, scores and descriptors), through the asynchronous read; and on burn's CPU
+//! backend in wasm, the page's learned matcher's device. LighterGlue's browser
 //! test is tests/web_lighterglue.rs (its own file: each file has the runner's whole timeout).
 //!
 //! The weights are not in the repository: build.rs copies them (scripts/models.sh installs them)
@@ -94,10 +95,23 @@ async fn webgpu_xfeat_reproduces_the_reference() {
             }
         }
     }
+    over.extend(sparse_parity(&net, &st, &device, "WebGPU").await);
+    assert!(over.is_empty(), "differ from the reference: {over:?}");
+}
+
+/// Every case's keypoints, scores and descriptors against the reference on `device` (each
+/// case's time logged); the cases that differ.
+async fn sparse_parity(
+    net: &XFeat,
+    st: &SafeTensors<'_>,
+    device: &Device,
+    label: &str,
+) -> Vec<String> {
     let opts = DetectOptions {
         top_k: 1024,
         ..DetectOptions::default()
     };
+    let mut over = Vec::new();
     for case in [
         "cal_a_s",
         "cal_b_s",
@@ -109,14 +123,14 @@ async fn webgpu_xfeat_reproduces_the_reference() {
     ] {
         let t = web_time::Instant::now();
         let f = net
-            .detect_and_compute_async(image(&st, case, &device), &opts)
+            .detect_and_compute_async(image(st, case, device), &opts)
             .await
             .expect("detect");
         let ms = t.elapsed().as_secs_f64() * 1e3;
         let f = &f[0];
-        let (_, kp) = f32s(&st, &format!("{case}.keypoints"));
-        let (_, sc) = f32s(&st, &format!("{case}.scores"));
-        let (_, de) = f32s(&st, &format!("{case}.descriptors"));
+        let (_, kp) = f32s(st, &format!("{case}.keypoints"));
+        let (_, sc) = f32s(st, &format!("{case}.scores"));
+        let (_, de) = f32s(st, &format!("{case}.descriptors"));
         let n = sc.len();
         let key = |x: f32, y: f32| ((x * 2.0).round() as i64, (y * 2.0).round() as i64);
         let by_pos: HashMap<(i64, i64), usize> =
@@ -133,7 +147,7 @@ async fn webgpu_xfeat_reproduces_the_reference() {
             }
         }
         log(&format!(
-            "{case:<10} reference {n}, WebGPU {}, same position {matched}, max|score err| \
+            "{case:<10} reference {n}, {label} {}, same position {matched}, max|score err| \
              {score_err:.2e}, max|descriptor err| {desc_err:.2e}, {ms:.0} ms",
             f.len()
         ));
@@ -146,5 +160,24 @@ async fn webgpu_xfeat_reproduces_the_reference() {
             over.push(case.to_string());
         }
     }
+    over
+}
+
+/// The learned matcher's path in the page: burn's CPU backend in wasm (the localizer reads its
+/// tensors synchronously, which WebGPU in a page cannot), on the same cases; its times beside
+/// WebGPU's (SwiftShader) say which device is faster here.
+#[wasm_bindgen_test]
+async fn cpu_xfeat_in_the_browser_reproduces_the_reference() {
+    if without_weights(
+        WEIGHTS,
+        "cpu_xfeat_in_the_browser_reproduces_the_reference",
+        "XFeat",
+    ) {
+        return;
+    }
+    let device = Device::flex();
+    let st = SafeTensors::deserialize(REFERENCE).expect("fixture");
+    let (net, _) = XFeat::from_bytes(WEIGHTS, "xfeat.pt", &device).expect("weights");
+    let over = sparse_parity(&net, &st, &device, "CPU").await;
     assert!(over.is_empty(), "differ from the reference: {over:?}");
 }
