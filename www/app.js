@@ -142,14 +142,11 @@ function satelliteForm() {
   const num = (id) => Number($(id).value);
   const bbox = { west: num("bb-w"), south: num("bb-s"), east: num("bb-e"), north: num("bb-n") };
   const noArea = ["bb-w", "bb-s", "bb-e", "bb-n"].some((id) => $(id).value === "");
-  if (ortho) {
-    const g = { kind: "geotiff", url: ortho.name, crop_px: num("xyz-crop"), stride_px: num("xyz-stride") };
-    return noArea ? g : { ...g, bbox };
-  }
   const cog = $("cog-url").value.trim();
-  if (cog) {
-    if (!/^https?:\/\//.test(cog)) throw new Error("the COG URL must be http(s)://");
-    const g = { kind: "geotiff", url: cog, crop_px: num("xyz-crop"), stride_px: num("xyz-stride") };
+  if (!ortho && cog && !/^https?:\/\//.test(cog)) throw new Error("the COG URL must be http(s)://");
+  const orthoUrl = ortho ? ortho.name : cog;
+  if (orthoUrl) {
+    const g = { kind: "geotiff", url: orthoUrl, crop_px: num("xyz-crop"), stride_px: num("xyz-stride") };
     return noArea ? g : { ...g, bbox };
   }
   if (noArea) throw new Error("set the search area: type W, S, E, N, draw it on the map or use the map view");

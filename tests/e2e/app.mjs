@@ -181,9 +181,8 @@ async function poolRuns(page) {
   console.log(`e2e: the pool's wasm memory (MiB): ${runs.map((r, i) => `${r.workers} w: ${mib[i].join(" + ") || "none"} = ${mib[i].reduce((a, b) => a + b, 0)}`).join("; ")}`);
   if (mib.flat().some((m) => m >= 1024)) fail("a pool worker used 1 GiB or more");
   if (runs.some((r) => r.warnings.some((w) => w.includes("pool worker")))) fail(`the pool failed: ${runs[1].warnings.join(" | ")}`);
-  const same = (r) => JSON.stringify({ ...r.result, stages: null, timings_ms: null });
   for (const r of runs.slice(1)) {
-    if (same(r) !== same(runs[0])) fail(`the result with ${r.workers} workers differs from the single worker's`);
+    if (timeless(r.result) !== timeless(runs[0].result)) fail(`the result with ${r.workers} workers differs from the single worker's`);
   }
   await page.evaluate(() => window.scrollTo(0, 0)); // The exports scrolled the page.
   // A browser that does not say how many cores it has, or says one: one worker, and why.
@@ -211,6 +210,11 @@ async function poolRuns(page) {
   for (const r of table) console.log(`e2e:   | ${r.join(" | ")} |`);
 }
 
+// A result.json as text without its times, which differ from run to run.
+function timeless(result) {
+  return JSON.stringify({ ...result, stages: null, timings_ms: null });
+}
+
 // A pool worker that dies during the alignment (an uncaught error in it, as the page sees an
 // out-of-memory or a crash): the run finishes in the pipeline's worker with a warning naming the
 // stage and the worker, and gives the same result.
@@ -231,8 +235,7 @@ async function poolDeath(page, single) {
   if (!stage.startsWith("finished")) return fail(`the run did not finish after a pool worker died: ${stage}`);
   if (!warnings.some((w) => /^stage \S.*: pool worker 1 of 2 died \(.*e2e: this pool worker dies.*\): the rest of the run is in one worker$/.test(w))) fail(`no warning naming the stage and the dead worker: ${warnings.join(" | ")}`);
   if (!note.startsWith("one worker after the pool failed")) fail(`the timings panel says "${note}" after the pool failed`);
-  const same = (r) => JSON.stringify({ ...r, stages: null, timings_ms: null });
-  if (same(result) !== same(single)) fail("the result after a pool worker died differs from the single worker's");
+  if (timeless(result) !== timeless(single)) fail("the result after a pool worker died differs from the single worker's");
 }
 
 // The native release run of the demo's scene-xyz.json (UAVLOC_NATIVE_BIN): its result's stages.
