@@ -9,6 +9,8 @@ pub struct WgpuDevice {
     pub device: Device,
     /// The adapter's name, backend and driver as wgpu reports them.
     pub adapter: String,
+    /// Whether the adapter is a CPU implementation (SwiftShader, llvmpipe), as wgpu reports it.
+    pub software: bool,
 }
 
 /// The CPU backend (what `--backend ndarray` and `--backend flex` name).
@@ -44,13 +46,19 @@ async fn init_wgpu_async() -> Result<WgpuDevice, String> {
         .init_with_setup_async()
         .await
         .map_err(|e| e.to_string())?;
-    let adapter = describe(&setup.adapter.get_info());
+    let info = setup.adapter.get_info();
+    let software = info.device_type == wgpu::DeviceType::Cpu;
+    let adapter = describe(&info);
     #[cfg(target_arch = "wasm32")]
     let adapter = match browser_adapter_info().await {
         Some(info) => format!("{info}; {adapter}"),
         None => adapter,
     };
-    Ok(WgpuDevice { device, adapter })
+    Ok(WgpuDevice {
+        device,
+        adapter,
+        software,
+    })
 }
 
 /// The browser's own description of its WebGPU adapter (`GPUAdapterInfo`: vendor, architecture,
@@ -86,9 +94,11 @@ pub fn wgpu_native() -> Result<WgpuDevice, String> {
     let (device, setup) = Device::wgpu_options()
         .init_with_setup()
         .map_err(|e| e.to_string())?;
+    let info = setup.adapter.get_info();
     Ok(WgpuDevice {
         device,
-        adapter: describe(&setup.adapter.get_info()),
+        adapter: describe(&info),
+        software: info.device_type == wgpu::DeviceType::Cpu,
     })
 }
 

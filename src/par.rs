@@ -28,6 +28,16 @@ pub trait Jobs: Serialize + DeserializeOwned + Sync {
     type Job: Serialize + DeserializeOwned + Sync;
     type Out: Serialize + DeserializeOwned + Send;
     fn run(&self, job: &Self::Job) -> Self::Out;
+    /// [`Jobs::run`] where a job may wait for its device: how a pool's worker runs it (WebGPU's
+    /// reads are asynchronous in a page). The same answer.
+    fn run_async(&self, job: &Self::Job) -> impl std::future::Future<Output = Self::Out> {
+        std::future::ready(self.run(job))
+    }
+    /// Whether even one job goes to the pool (where its worker has a device this one cannot
+    /// use, e.g. the learned matcher's WebGPU), not only several.
+    fn pooled_alone(&self) -> bool {
+        false
+    }
     /// Whether the jobs can run in another worker; `false` where they need state only this one
     /// holds (the learned matcher's weights and feature cache).
     fn portable(&self) -> bool {
@@ -38,7 +48,7 @@ pub trait Jobs: Serialize + DeserializeOwned + Sync {
 /// Every job of `ctx`'s stage, in order.
 pub fn jobs<C: Jobs>(ctx: &C, jobs: &[C::Job]) -> Vec<C::Out> {
     #[cfg(target_arch = "wasm32")]
-    if jobs.len() > 1
+    if (jobs.len() > 1 || ctx.pooled_alone())
         && ctx.portable()
         && let Some(out) = crate::web::pool::run(ctx, jobs)
     {
@@ -86,6 +96,12 @@ pub fn decode<T: DeserializeOwned>(bytes: &[u8], what: &str) -> Result<T, String
 pub fn run_encoded<C: Jobs>(ctx: &C, job: &[u8]) -> Result<Vec<u8>, String> {
     let job: C::Job = decode(job, &format!("{} job", C::STAGE))?;
     encode(&ctx.run(&job))
+}
+
+/// [`run_encoded`] through [`Jobs::run_async`].
+pub async fn run_encoded_async<C: Jobs>(ctx: &C, job: &[u8]) -> Result<Vec<u8>, String> {
+    let job: C::Job = decode(job, &format!("{} job", C::STAGE))?;
+    encode(&ctx.run_async(&job).await)
 }
 
 /// An image that a stage's jobs share: borrowed natively, its pixels when it travels.

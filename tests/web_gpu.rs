@@ -84,7 +84,7 @@ fn bad_input_throws_a_message_naming_the_field() {
 /// A pool worker's side of `par::jobs` (www/pool-worker.js calls these): a stage's context kept,
 /// a job run on it with the answer the stage gives in place; bad bytes and unknown stages named.
 #[wasm_bindgen_test]
-fn a_pool_worker_runs_a_stage_job_and_names_bad_input() {
+async fn a_pool_worker_runs_a_stage_job_and_names_bad_input() {
     use uavloc::gallery::Describe;
     use uavloc::localize::{GalleryTile, absolute::TileGeo, matcher::tile_descriptor};
     use uavloc::par::{self, Jobs};
@@ -107,7 +107,8 @@ fn a_pool_worker_runs_a_stage_job_and_names_bad_input() {
     let tiles = [tile(0), tile(7)];
     let stage = Describe::STAGE;
     pool_context(stage, &par::encode(&Describe::new(&tiles)).unwrap()).unwrap();
-    let answer = pool_job(stage, &par::encode(&1usize).unwrap()).unwrap();
+    let job = |k: usize| par::encode(&k).unwrap();
+    let answer = pool_job(stage.into(), job(1)).await.unwrap();
     let got: Vec<f32> = par::decode(&answer, "the answer").unwrap();
     assert_eq!(got, tile_descriptor(&tiles[1].image));
     let message = |e: wasm_bindgen::JsError| {
@@ -120,9 +121,9 @@ fn a_pool_worker_runs_a_stage_job_and_names_bad_input() {
         bad.starts_with("the alignment context: cannot decode 3 bytes"),
         "{bad}"
     );
-    let unknown = message(pool_job("nowhere", &[]).unwrap_err());
+    let unknown = message(pool_job("nowhere".into(), vec![]).await.unwrap_err());
     assert_eq!(unknown, "the pool runs no stage called \"nowhere\"");
     // The context kept is gone with the bad one: a job then says so.
-    let gone = message(pool_job(stage, &par::encode(&0usize).unwrap()).unwrap_err());
+    let gone = message(pool_job(stage.into(), job(0)).await.unwrap_err());
     assert_eq!(gone, "tile descriptors: no context was kept");
 }

@@ -15,7 +15,7 @@ use xfeat_fixture::f32s;
 
 use burn::tensor::{Device, Tensor, TensorData};
 use safetensors::SafeTensors;
-use uavloc::xfeat::{DIM, DetectOptions, XFeat};
+use uavloc::xfeat::{DIM, DetectOptions, Features, XFeat};
 use wasm_bindgen_test::*;
 
 mod web_common;
@@ -132,20 +132,7 @@ async fn sparse_parity(
         let (_, sc) = f32s(st, &format!("{case}.scores"));
         let (_, de) = f32s(st, &format!("{case}.descriptors"));
         let n = sc.len();
-        let key = |x: f32, y: f32| ((x * 2.0).round() as i64, (y * 2.0).round() as i64);
-        let by_pos: HashMap<(i64, i64), usize> =
-            (0..n).map(|i| (key(kp[2 * i], kp[2 * i + 1]), i)).collect();
-        let (mut matched, mut score_err, mut desc_err) = (0usize, 0f32, 0f32);
-        for (j, &[x, y]) in f.keypoints.iter().enumerate() {
-            if let Some(&i) = by_pos.get(&key(x, y)) {
-                matched += 1;
-                score_err = score_err.max((sc[i] - f.scores[j]).abs());
-                let d = f.descriptor(j);
-                for c in 0..DIM {
-                    desc_err = desc_err.max((de[i * DIM + c] - d[c]).abs());
-                }
-            }
-        }
+        let (matched, score_err, desc_err) = twins((&kp, &sc, &de), f);
         log(&format!(
             "{case:<10} reference {n}, {label} {}, same position {matched}, max|score err| \
              {score_err:.2e}, max|descriptor err| {desc_err:.2e}, {ms:.0} ms",
@@ -161,6 +148,85 @@ async fn sparse_parity(
         }
     }
     over
+}
+
+/// How many of `f`'s keypoints have a twin at the same position (to half a pixel) among the
+/// reference's `(keypoints, scores, descriptors)`, and the largest score and descriptor errors.
+fn twins((kp, sc, de): (&[f32], &[f32], &[f32]), f: &Features) -> (usize, f32, f32) {
+    let key = |x: f32, y: f32| ((x * 2.0).round() as i64, (y * 2.0).round() as i64);
+    let by_pos: HashMap<(i64, i64), usize> = (0..sc.len())
+        .map(|i| (key(kp[2 * i], kp[2 * i + 1]), i))
+        .collect();
+    let (mut matched, mut score_err, mut desc_err) = (0usize, 0f32, 0f32);
+    for (j, &[x, y]) in f.keypoints.iter().enumerate() {
+        if let Some(&i) = by_pos.get(&key(x, y)) {
+            matched += 1;
+            score_err = score_err.max((sc[i] - f.scores[j]).abs());
+            let d = f.descriptor(j);
+            for c in 0..DIM {
+                desc_err = desc_err.max((de[i * DIM + c] - d[c]).abs());
+            }
+        }
+    }
+    (matched, score_err, desc_err)
+}
+
+/// The learned matcher in a pool worker of the page (`web::pool`'s `poolContext`/`poolJob`, as
+/// www/pool-worker.js calls them): asked for WebGPU, XFeat runs there and finds the features the
+/// pipeline's worker finds on the CPU; with `auto` on this software adapter it takes the CPU and
+/// says why, with the same features exactly.
+#[wasm_bindgen_test]
+async fn a_pool_worker_runs_the_learned_matcher_on_webgpu() {
+    use uavloc::localize::matcher::learned::{Learned, XfeatDevice};
+    use uavloc::par::{self, Jobs, Pixels};
+    use uavloc::web::pool::{pool_context, pool_job};
+    if without_weights(
+        WEIGHTS,
+        "a_pool_worker_runs_the_learned_matcher_on_webgpu",
+        "XFeat",
+    ) {
+        return;
+    }
+    let st = SafeTensors::deserialize(REFERENCE).expect("fixture");
+    let v = st.tensor("cal_a_s.image_u8").expect("image_u8");
+    let (h, w) = (v.shape()[2], v.shape()[3]);
+    let img = image::RgbImage::from_fn(w as u32, h as u32, |x, y| {
+        let at = |c: usize| v.data()[(c * h + y as usize) * w + x as usize];
+        image::Rgb([at(0), at(1), at(2)])
+    });
+    let here = Learned::from_bytes(WEIGHTS.to_vec(), "xfeat.pt", XfeatDevice::Cpu)
+        .expect("weights")
+        .features(&img)
+        .expect("features");
+    let job = par::encode(&Pixels(std::borrow::Cow::Borrowed(&img))).unwrap();
+    for device in [XfeatDevice::WebGpu, XfeatDevice::Auto] {
+        let l = Learned::from_bytes(WEIGHTS.to_vec(), "xfeat.pt", device).expect("weights");
+        pool_context(Learned::STAGE, &par::encode(&l).unwrap()).expect("context");
+        let t = web_time::Instant::now();
+        let answer = pool_job(Learned::STAGE.into(), job.clone())
+            .await
+            .expect("job");
+        let ms = t.elapsed().as_secs_f64() * 1e3;
+        let out: <Learned as Jobs>::Out = par::decode(&answer, "the answer").unwrap();
+        let (f, on) = out.expect("features");
+        let (kp, sc) = (here.keypoints.concat(), &here.scores);
+        let (matched, score_err, desc_err) = twins((&kp, sc, &here.descriptors), &f);
+        log(&format!(
+            "pool worker, {device:?}: {} keypoints ({} on the CPU), same position {matched}, \
+             max|score err| {score_err:.2e}, max|descriptor err| {desc_err:.2e}, {ms:.0} ms \
+             with the network's build; XFeat ran on {on}",
+            f.len(),
+            here.len()
+        ));
+        if device == XfeatDevice::WebGpu {
+            assert!(on.starts_with("WebGPU ("), "{on}");
+            let need = (here.len() as f64 * MIN_MATCHED).floor() as usize;
+            assert!(matched >= need && score_err < SPARSE_TOL && desc_err < SPARSE_TOL);
+        } else {
+            assert!(on.contains("is a software one"), "{on}");
+            assert_eq!(f, here);
+        }
+    }
 }
 
 /// The learned matcher's path in the page: burn's CPU backend in wasm (the localizer reads its

@@ -305,7 +305,7 @@ async function run() {
   setRunning(true);
   setStage("starting…", 0);
   document.body.dataset.run = "running";
-  const options = { top_k: Number($("top-k").value), refine: Number($("refine").value), validation: $("validation").value, matcher: $("matcher").value };
+  const options = { top_k: Number($("top-k").value), refine: Number($("refine").value), validation: $("validation").value, matcher: $("matcher").value, xfeat_device: $("xfeat-device").value };
   if (engine() === "vggt") {
     options.engine = "vggt";
     if (vggt.config !== null) options.vggt_config = vggt.config;

@@ -15,7 +15,7 @@ onmessage = async (e) => {
   const ctl = new Int32Array(ctrl);
   const buf = new Uint8Array(data);
   let contextError = null;
-  port.onmessage = (m) => {
+  port.onmessage = async (m) => {
     const { kind, stage, bytes } = m.data;
     try {
       if (kind === "context") {
@@ -28,7 +28,7 @@ onmessage = async (e) => {
         return;
       }
       if (contextError) throw new Error(contextError);
-      answer(ctl, buf, index, poolJob(stage, bytes), Math.ceil(wasm.memory.buffer.byteLength / 2 ** 20));
+      answer(ctl, buf, index, await poolJob(stage, bytes), Math.ceil(wasm.memory.buffer.byteLength / 2 ** 20));
     } catch (err) {
       failure(ctl, buf, index, String(err.message || err));
     }

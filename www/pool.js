@@ -3,8 +3,8 @@
 // here) and hands its ports and shared memory to the pipeline's worker, whose `client` runs a
 // stage's jobs in it. The pipeline's wasm call is synchronous, so it waits on shared memory
 // (Atomics.wait, allowed in workers) rather than on messages:
-//   pipeline → pool worker w, over its MessagePort: {kind: "context", stage, bytes}, then jobs
-//     {kind: "job", stage, bytes}, one at a time;
+//   pipeline → pool worker w, over its MessagePort: {kind: "context", stage, bytes} (unless the
+//     worker already keeps that context), then jobs {kind: "job", stage, bytes}, one at a time;
 //   pool worker w → pipeline, through its mailbox in shared memory: the answer's chunks (state
 //     READY, chunk length, total length; the pipeline empties it) or FAILED with a message; the
 //     page marks a worker that dies DEAD. Every change bumps ctrl[0] and wakes the pipeline. The
@@ -98,8 +98,13 @@ export function client({ ctrl, data, ports }, post) {
   const ctl = new Int32Array(ctrl);
   const bufs = data.map((d) => new Uint8Array(d));
   let broken = false;
+  // The context last sent ({stage, bytes}) and the one each worker keeps: a run whose context
+  // equals the last one's sends none (the tiles of an alignment, XFeat's weights, several MB).
+  let last = null;
+  const kept = new Array(ports.length).fill(null);
   const run = (stage, context, jobs) => {
     const n = ports.length;
+    if (!(last && last.stage === stage && sameBytes(last.bytes, context))) last = { stage, bytes: context };
     const out = new Array(jobs.length);
     const busy = new Array(n).fill(-1);
     const parts = new Array(n).fill(null);
@@ -108,7 +113,10 @@ export function client({ ctrl, data, ports }, post) {
     let done = 0;
     const give = (w) => {
       if (next >= jobs.length) return;
-      if (!primed[w]) ports[w].postMessage({ kind: "context", stage, bytes: context });
+      if (!primed[w] && kept[w] !== last) {
+        ports[w].postMessage({ kind: "context", stage, bytes: last.bytes });
+        kept[w] = last;
+      }
       primed[w] = true;
       busy[w] = next++;
       ports[w].postMessage({ kind: "job", stage, bytes: jobs[busy[w]] });
@@ -158,6 +166,19 @@ export function client({ ctrl, data, ports }, post) {
       }
     },
   };
+}
+
+function sameBytes(a, b) {
+  if (a.length !== b.length) return false;
+  const words = a.length >> 2;
+  if (a.byteOffset % 4 === 0 && b.byteOffset % 4 === 0) {
+    const [x, y] = [new Int32Array(a.buffer, a.byteOffset, words), new Int32Array(b.buffer, b.byteOffset, words)];
+    for (let i = 0; i < words; i++) if (x[i] !== y[i]) return false;
+  } else {
+    for (let i = 0; i < 4 * words; i++) if (a[i] !== b[i]) return false;
+  }
+  for (let i = 4 * words; i < a.length; i++) if (a[i] !== b[i]) return false;
+  return true;
 }
 
 // In a pool worker: answers `bytes` through mailbox `w`, a chunk at a time, with its `memoryMiB`.

@@ -174,6 +174,7 @@ onmessage = async (e) => {
     ranged.clear();
     const page = await runScene(m.sceneJson, m.files, failed, options, (stage, share) => postMessage({ kind: "progress", stage, share }));
     rangedNote();
+    for (const text of page.notes) postMessage({ kind: "info", text });
     await descriptorStore.save(page.descriptors);
     delete page.descriptors;
     postMessage({ kind: "done", page, ms: performance.now() - t0, poolMemory: self.uavlocPool?.memory() ?? null });

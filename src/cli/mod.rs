@@ -285,12 +285,10 @@ fn with_matcher(matcher: Matcher) -> Result<LocalizeOptions> {
         Matcher::Correlation => None,
         Matcher::Learned | Matcher::Both => {
             let path = crate::xfeat::weights::default_weights_path();
-            let (x, _) = crate::xfeat::XFeat::load(&path, &gpu::cpu()).map_err(|e| {
+            let l = crate::localize::matcher::learned::Learned::load(&path).map_err(|e| {
                 anyhow::anyhow!("--matcher {matcher:?}: {e}; {}", crate::xfeat::WEIGHTS_HINT)
             })?;
-            Some(std::sync::Arc::new(
-                crate::localize::matcher::learned::Learned::new(x),
-            ))
+            Some(std::sync::Arc::new(l))
         }
     };
     Ok(LocalizeOptions {

@@ -6,7 +6,7 @@
 //! keeps the context it was sent last and [`pool_job`] runs a job on it.
 
 use crate::par::{self, Jobs};
-use std::{any::Any, cell::RefCell};
+use std::{any::Any, cell::RefCell, future::Future, pin::Pin, rc::Rc};
 use wasm_bindgen::{JsCast, prelude::*};
 
 /// `jobs` of `ctx`'s stage run by the page's pool; `None` where there is no pool or it failed.
@@ -32,25 +32,29 @@ pub(crate) fn run<C: Jobs>(ctx: &C, jobs: &[C::Job]) -> Option<Vec<C::Out>> {
         .ok()
 }
 
-type Decode = fn(&[u8]) -> Result<Box<dyn Any>, String>;
-type Run = fn(&dyn Any, &[u8]) -> Result<Vec<u8>, String>;
+type Decode = fn(&[u8]) -> Result<Rc<dyn Any>, String>;
+type Answer = Pin<Box<dyn Future<Output = Result<Vec<u8>, String>>>>;
+type Run = fn(Rc<dyn Any>, Vec<u8>) -> Answer;
 
-fn decode_context<C: Jobs + 'static>(bytes: &[u8]) -> Result<Box<dyn Any>, String> {
+fn decode_context<C: Jobs + 'static>(bytes: &[u8]) -> Result<Rc<dyn Any>, String> {
     let what = format!("the {} context", C::STAGE);
-    Ok(Box::new(par::decode::<C>(bytes, &what)?))
+    Ok(Rc::new(par::decode::<C>(bytes, &what)?))
 }
 
-fn run_job<C: Jobs + 'static>(ctx: &dyn Any, job: &[u8]) -> Result<Vec<u8>, String> {
-    let ctx = ctx
-        .downcast_ref::<C>()
-        .ok_or("the context is of another stage")?;
-    par::run_encoded(ctx, job)
+fn run_job<C: Jobs + 'static>(ctx: Rc<dyn Any>, job: Vec<u8>) -> Answer {
+    Box::pin(async move {
+        let ctx = ctx
+            .downcast_ref::<C>()
+            .ok_or("the context is of another stage")?;
+        par::run_encoded_async(ctx, &job).await
+    })
 }
 
 /// The stages the pool runs, by [`Jobs::STAGE`].
 fn stage(name: &str) -> Result<(Decode, Run), String> {
     use crate::{
         gallery::Describe,
+        localize::matcher::learned::Learned,
         localize::{Aligner, Duels, Renders},
         reconstruct::classical::{FrameFeatures, PairChecks, PairMatches},
         reconstruct::dense::DepthMaps,
@@ -67,13 +71,14 @@ fn stage(name: &str) -> Result<(Decode, Run), String> {
         n if n == FrameFeatures::STAGE => Ok(of::<FrameFeatures<'static>>()),
         n if n == PairMatches::STAGE => Ok(of::<PairMatches<'static>>()),
         n if n == PairChecks::STAGE => Ok(of::<PairChecks<'static>>()),
+        n if n == Learned::STAGE => Ok(of::<Learned>()),
         _ => Err(format!("the pool runs no stage called {name:?}")),
     }
 }
 
 thread_local! {
     /// The stage and context of this pool worker's jobs.
-    static HELD: RefCell<Option<(String, Box<dyn Any>)>> = const { RefCell::new(None) };
+    static HELD: RefCell<Option<(String, Rc<dyn Any>)>> = const { RefCell::new(None) };
 }
 
 /// Keeps `bytes` as the context of the `stage` jobs that follow (pool workers only).
@@ -88,16 +93,17 @@ pub fn pool_context(stage_name: &str, bytes: &[u8]) -> Result<(), JsError> {
     })
 }
 
-/// Runs one encoded `stage` job on the context last kept; its encoded answer (pool workers only).
+/// Runs one encoded `stage` job on the context last kept; its encoded answer (pool workers
+/// only). Asynchronous: a job may wait for its device (WebGPU's reads).
 #[wasm_bindgen(js_name = poolJob)]
-pub fn pool_job(stage_name: &str, job: &[u8]) -> Result<Vec<u8>, JsError> {
-    let (_, run) = stage(stage_name).map_err(|e| JsError::new(&e))?;
-    HELD.with(|h| {
-        let h = h.borrow();
-        let (_, ctx) = h
-            .as_ref()
-            .filter(|(s, _)| s == stage_name)
-            .ok_or_else(|| JsError::new(&format!("{stage_name}: no context was kept")))?;
-        run(ctx.as_ref(), job).map_err(|e| JsError::new(&e))
-    })
+pub async fn pool_job(stage_name: String, job: Vec<u8>) -> Result<Vec<u8>, JsError> {
+    let (_, run) = stage(&stage_name).map_err(|e| JsError::new(&e))?;
+    let ctx = HELD
+        .with_borrow(|h| {
+            h.as_ref()
+                .filter(|(s, _)| *s == stage_name)
+                .map(|(_, c)| c.clone())
+        })
+        .ok_or_else(|| JsError::new(&format!("{stage_name}: no context was kept")))?;
+    run(ctx, job).await.map_err(|e| JsError::new(&e))
 }

@@ -4,7 +4,7 @@
 
 use super::vggt_engine;
 use crate::geo::BBox;
-use crate::localize::matcher::learned::Learned;
+use crate::localize::matcher::learned::{Learned, XfeatDevice};
 use crate::localize::{LocalizeOptions, Matcher, confirm, overlay};
 use crate::pipeline::{self, Gallery, SceneRun};
 use crate::reconstruct::{AnyEngine, ClassicalEngine};
@@ -54,12 +54,13 @@ struct RunOptions {
     refine: Option<usize>,
     validation: Option<String>,
     matcher: Option<String>,
+    xfeat_device: Option<String>,
 }
 
 impl RunOptions {
     /// The localizer's options; `xfeat`, the bytes of XFeat's weights, builds the learned
-    /// matcher's network when `matcher` asks for it (on the CPU backend: the localizer reads its
-    /// tensors synchronously, which WebGPU in a page cannot).
+    /// matcher when `matcher` asks for it, run where `xfeat_device` says (`"auto"`, the default,
+    /// `"webgpu"` or `"cpu"`: WebGPU only in the pool's workers, see [`XfeatDevice`]).
     fn localize(&self, xfeat: Option<Vec<u8>>) -> Result<LocalizeOptions, String> {
         let mut o = LocalizeOptions::default();
         if let Some(m) = &self.matcher {
@@ -72,9 +73,15 @@ impl RunOptions {
                     self.matcher.as_deref().unwrap_or_default()
                 )
             })?;
-            let (x, _) = crate::xfeat::XFeat::from_bytes(&bytes, "xfeat.pt", &crate::gpu::cpu())
+            let device = match &self.xfeat_device {
+                Some(d) => d
+                    .parse()
+                    .map_err(|e| format!("options.xfeat_device: {e}"))?,
+                None => XfeatDevice::default(),
+            };
+            let l = Learned::from_bytes(bytes, "xfeat.pt", device)
                 .map_err(|e| format!("options.xfeat: {e}"))?;
-            o.learned = Some(std::sync::Arc::new(Learned::new(x)));
+            o.learned = Some(std::sync::Arc::new(l));
         }
         if let Some(k) = self.top_k {
             o.top_k = k;
@@ -93,14 +100,14 @@ impl RunOptions {
 /// Runs the pipeline on a scene: `files` maps each path of scene.json (and each fetched tile's
 /// URL) to its bytes, `failed` maps tiles that could not be fetched to why. `options`:
 /// `top_k`, `refine`, `validation`, `matcher` (`"correlation"`, the default, `"learned"` or
-/// `"both"`, with `xfeat`, a Uint8Array of xfeat.pt), and `engine` (`"classical"`, the default, or `"vggt"` with
+/// `"both"`, with `xfeat`, a Uint8Array of xfeat.pt, and `xfeat_device`), and `engine` (`"classical"`, the default, or `"vggt"` with
 /// `weights`, a Uint8Array of model.safetensors or model.pt, and optionally `vggt_config`, the
 /// text of its config.json; VGGT-1B by default).
 /// `progress(stage, share)` is called along the way. Returns what the page shows: `result`
 /// (uavloc-result/1), `geojson`, `csv`, `metrics` and `plots` (with ground truth), `error`,
 /// `warnings`, `confidence`, `agreement`, `confidence_parts`, `registered`, `points`, `truth`,
 /// `candidates`, `bev`, the images `bev_png`, `overlay_png` and `candidate_thumbs` (one JPEG per
-/// candidate), and
+/// candidate), `notes` (where XFeat ran), and
 /// `descriptors`: the tile descriptors it computed (a Map like `options.descriptors`), for the
 /// page to keep. Descriptors in `options.descriptors` are not computed again.
 #[wasm_bindgen(js_name = runScene)]
@@ -187,6 +194,11 @@ pub async fn run_scene(
     let mut run = run.map_err(js_err)?;
     run.warnings.splice(0..0, engine_warnings);
     let out = page(&s, &run)?;
+    let ran_on = opts.learned.iter().flat_map(|l| l.ran_on());
+    let notes: js_sys::Array = ran_on
+        .map(|on| JsValue::from(format!("XFeat ran on {on}")))
+        .collect();
+    Reflect::set(&out, &"notes".into(), &notes)?;
     let computed = Map::new();
     for (k, v) in new {
         computed.set(&k.into(), &Float32Array::from(&v[..]));

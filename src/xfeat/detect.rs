@@ -36,7 +36,7 @@ impl Default for DetectOptions {
 }
 
 /// Sparse features of one image.
-#[derive(Debug, Clone, Default, PartialEq)]
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Features {
     /// `(x, y)` in pixels of the input image (before the resize to a multiple of 32).
     pub keypoints: Vec<[f32; 2]>,

@@ -269,11 +269,7 @@ impl LighterGlue {
         path: &std::path::Path,
         device: &Device,
     ) -> Result<(Self, Vec<String>), XfeatError> {
-        let bytes = std::fs::read(path).map_err(|e| XfeatError::Io {
-            model: "LighterGlue",
-            path: path.display().to_string(),
-            reason: e.to_string(),
-        })?;
+        let bytes = crate::xfeat::weights::read(path, "LighterGlue")?;
         Self::from_bytes_named(&bytes, &path.display().to_string(), device)
     }
 

@@ -79,11 +79,7 @@ impl XFeat {
         path: &std::path::Path,
         device: &Device,
     ) -> Result<(Self, Vec<String>), XfeatError> {
-        let bytes = std::fs::read(path).map_err(|e| XfeatError::Io {
-            model: "XFeat",
-            path: path.display().to_string(),
-            reason: e.to_string(),
-        })?;
+        let bytes = weights::read(path, "XFeat")?;
         Self::from_bytes(&bytes, &path.display().to_string(), device)
     }
 

@@ -23,6 +23,16 @@ pub fn default_weights_path() -> std::path::PathBuf {
     models_dir().join("xfeat/xfeat.pt")
 }
 
+/// The bytes of `model`'s weights file at `path`; an error names both.
+#[cfg(not(target_arch = "wasm32"))]
+pub fn read(path: &std::path::Path, model: &'static str) -> Result<Vec<u8>, XfeatError> {
+    std::fs::read(path).map_err(|e| XfeatError::Io {
+        model,
+        path: path.display().to_string(),
+        reason: e.to_string(),
+    })
+}
+
 /// `$UAVLOC_MODELS`, else `~/.cache/uavloc/models` (as `scripts/models.sh`).
 #[cfg(not(target_arch = "wasm32"))]
 pub fn models_dir() -> std::path::PathBuf {

@@ -8,8 +8,13 @@
 
 use super::Raster;
 use super::keypoints::{Fit, RansacParams, mutual_nearest, ransac_similarity};
+use crate::par::Pixels;
 use crate::xfeat::{DetectOptions, Features, XFeat, image_tensor};
 use image::{Rgb, RgbImage};
+use serde::{Deserialize, Serialize};
+use std::borrow::Cow;
+use std::collections::BTreeSet;
+use std::sync::{Mutex, OnceLock};
 
 /// BEV turns described (every 45°: XFeat's descriptors tolerate about ±20° of rotation).
 pub const HEADINGS: usize = 8;
@@ -23,14 +28,53 @@ const MIN_SIM: f32 = 0.5;
 const TOL_PX: f64 = 3.0;
 const ITERATIONS: usize = 2000;
 
-/// The learned matcher: the XFeat network and what it keeps.
+/// Where XFeat runs in the page's pool workers: on WebGPU when asked, or with `Auto` when the
+/// adapter is a hardware GPU (on a software one, such as the CI's SwiftShader, burn's CPU backend
+/// is 15–40× faster); on the CPU when asked. Natively, and in the page's pipeline worker (whose
+/// reads must be synchronous), it is always the CPU backend.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub enum XfeatDevice {
+    #[default]
+    Auto,
+    WebGpu,
+    Cpu,
+}
+
+impl std::str::FromStr for XfeatDevice {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "auto" => Ok(Self::Auto),
+            "webgpu" => Ok(Self::WebGpu),
+            "cpu" => Ok(Self::Cpu),
+            other => Err(format!("{other:?} is not auto|webgpu|cpu")),
+        }
+    }
+}
+
+/// The learned matcher: XFeat's weights and the device asked for, which travel to the page's
+/// pool (it is a stage of [`crate::par::jobs`]: an image in, its features out), the network
+/// built from them where it runs, and the devices it ran on.
+#[derive(Serialize, Deserialize)]
 pub struct Learned {
+    #[serde(with = "serde_bytes")]
+    weights: Vec<u8>,
+    device: XfeatDevice,
+    #[serde(skip)]
+    net: OnceLock<Result<Network, String>>,
+    #[serde(skip)]
+    ran_on: Mutex<BTreeSet<String>>,
+}
+
+/// XFeat built on a device, and a description of that device for the notes.
+struct Network {
     xfeat: XFeat,
+    on: String,
 }
 
 impl std::fmt::Debug for Learned {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str("Learned(XFeat)")
+        write!(f, "Learned(XFeat, {:?})", self.device)
     }
 }
 
@@ -42,36 +86,156 @@ pub struct Matched {
 }
 
 impl Learned {
-    pub fn new(xfeat: XFeat) -> Self {
-        Self { xfeat }
+    /// The matcher from the bytes of `xfeat.pt` (`file` names it in errors), built on the CPU
+    /// here at once, so that a bad file is named before a run.
+    pub fn from_bytes(weights: Vec<u8>, file: &str, device: XfeatDevice) -> Result<Self, String> {
+        let (xfeat, _) =
+            XFeat::from_bytes(&weights, file, &crate::gpu::cpu()).map_err(|e| e.to_string())?;
+        let on = cpu_here(device).to_string();
+        Ok(Self {
+            weights,
+            device,
+            net: OnceLock::from(Ok(Network { xfeat, on })),
+            ran_on: Mutex::default(),
+        })
+    }
+
+    /// [`Learned::from_bytes`] of the file at `path`.
+    #[cfg(not(target_arch = "wasm32"))]
+    pub fn load(path: &std::path::Path) -> Result<Self, String> {
+        let bytes = crate::xfeat::weights::read(path, "XFeat").map_err(|e| e.to_string())?;
+        Self::from_bytes(bytes, &path.display().to_string(), XfeatDevice::Cpu)
+    }
+
+    /// The devices XFeat ran on so far (in the page: the pool's, or this worker's CPU).
+    pub fn ran_on(&self) -> Vec<String> {
+        self.ran_on
+            .lock()
+            .expect("not poisoned")
+            .iter()
+            .cloned()
+            .collect()
+    }
+
+    /// Keypoints of each image, in its pixels (in the page's pool where it has one).
+    fn detect(&self, images: Vec<RgbImage>) -> Vec<Result<Features, String>> {
+        let jobs: Vec<Pixels<'static>> =
+            images.into_iter().map(|i| Pixels(Cow::Owned(i))).collect();
+        let out = crate::par::jobs(self, &jobs);
+        let mut ran_on = self.ran_on.lock().expect("not poisoned");
+        out.into_iter()
+            .map(|r| {
+                r.map(|(f, on)| {
+                    ran_on.insert(on);
+                    f
+                })
+            })
+            .collect()
     }
 
     /// Keypoints of an image (a tile), in its pixels.
     pub fn features(&self, img: &RgbImage) -> Result<Features, String> {
-        let opts = DetectOptions {
-            top_k: TOP_K,
-            ..DetectOptions::default()
-        };
-        let t = image_tensor(img, self.xfeat.device());
-        let mut f = self
-            .xfeat
-            .detect_and_compute(t, &opts)
-            .map_err(|e| e.to_string())?;
-        Ok(f.pop().unwrap_or_default())
+        let mut f = self.detect(vec![img.clone()]);
+        f.pop().unwrap_or_else(|| Err("no answer".into()))
     }
 
     /// Keypoints of the BEV at each of the [`HEADINGS`] turns, in the BEV's own pixels, only
     /// where the ground was observed all around.
     pub fn bev_features(&self, bev: &Raster) -> Result<Vec<Features>, String> {
-        (0..HEADINGS)
-            .map(|k| {
-                let angle = std::f64::consts::TAU * k as f64 / HEADINGS as f64;
-                let (img, back) = turned(bev, angle);
-                let f = self.features(&img)?;
-                Ok(keep_observed(f, bev, back))
-            })
+        let (images, backs): (Vec<_>, Vec<_>) = (0..HEADINGS)
+            .map(|k| turned(bev, std::f64::consts::TAU * k as f64 / HEADINGS as f64))
+            .unzip();
+        self.detect(images)
+            .into_iter()
+            .zip(backs)
+            .map(|(f, back)| Ok(keep_observed(f?, bev, back)))
             .collect()
     }
+
+    /// The network on the CPU, built on first use where the matcher travelled.
+    fn cpu_net(&self) -> &Result<Network, String> {
+        self.net
+            .get_or_init(|| self.build(&crate::gpu::cpu(), cpu_here(self.device).into()))
+    }
+
+    fn build(&self, device: &burn::tensor::Device, on: String) -> Result<Network, String> {
+        let (xfeat, _) =
+            XFeat::from_bytes(&self.weights, "xfeat.pt", device).map_err(|e| e.to_string())?;
+        Ok(Network { xfeat, on })
+    }
+
+    /// The network on the device [`XfeatDevice`] chooses, built on first use (a pool worker's).
+    async fn net_async(&self) -> &Result<Network, String> {
+        if self.net.get().is_none() {
+            let (device, on) = choose(self.device).await;
+            let _ = self.net.set(self.build(&device, on));
+        }
+        self.net.get().expect("just set")
+    }
+}
+
+/// What runs XFeat where a read must be synchronous.
+fn cpu_here(device: XfeatDevice) -> &'static str {
+    match device {
+        _ if cfg!(not(target_arch = "wasm32")) => "the CPU",
+        XfeatDevice::Cpu => "the CPU (as chosen)",
+        _ => {
+            "the CPU of the pipeline's worker (only the pool's workers can wait for WebGPU, and this run has none)"
+        }
+    }
+}
+
+/// The device `device` names in this (pool) worker, and its description.
+async fn choose(device: XfeatDevice) -> (burn::tensor::Device, String) {
+    let cpu = crate::gpu::cpu();
+    if device == XfeatDevice::Cpu || cfg!(not(target_arch = "wasm32")) {
+        return (cpu, cpu_here(device).into());
+    }
+    match crate::gpu::wgpu_async().await {
+        Ok(w) if device == XfeatDevice::WebGpu || !w.software => {
+            (w.device, format!("WebGPU ({})", w.adapter))
+        }
+        Ok(w) => (
+            cpu,
+            format!(
+                "the CPU: the WebGPU adapter is a software one ({}), on which the CPU backend is faster",
+                w.adapter
+            ),
+        ),
+        Err(e) => (cpu, format!("the CPU: no WebGPU adapter ({e})")),
+    }
+}
+
+fn detect_options() -> DetectOptions {
+    DetectOptions {
+        top_k: TOP_K,
+        ..DetectOptions::default()
+    }
+}
+
+impl crate::par::Jobs for Learned {
+    const STAGE: &'static str = "xfeat";
+    type Job = Pixels<'static>;
+    type Out = Result<(Features, String), String>;
+    fn run(&self, img: &Pixels<'static>) -> Self::Out {
+        let n = self.cpu_net().as_ref()?;
+        let t = image_tensor(&img.0, n.xfeat.device());
+        let f = n.xfeat.detect_and_compute(t, &detect_options());
+        Ok((first(f)?, n.on.clone()))
+    }
+    async fn run_async(&self, img: &Pixels<'static>) -> Self::Out {
+        let n = self.net_async().await.as_ref()?;
+        let t = image_tensor(&img.0, n.xfeat.device());
+        let f = n.xfeat.detect_and_compute_async(t, &detect_options()).await;
+        Ok((first(f)?, n.on.clone()))
+    }
+    fn pooled_alone(&self) -> bool {
+        self.device != XfeatDevice::Cpu
+    }
+}
+
+fn first(f: Result<Vec<Features>, crate::xfeat::XfeatError>) -> Result<Features, String> {
+    Ok(f.map_err(|e| e.to_string())?.pop().unwrap_or_default())
 }
 
 /// The best placement of the BEV in the tile: over every turn's matches, the RANSAC fit with the
@@ -168,8 +332,8 @@ mod tests {
     /// XFeat's real weights, or `None` (a skip) unless UAVLOC_REQUIRE_MODELS=1 demands them.
     fn weights() -> Option<Learned> {
         let path = crate::xfeat::weights::default_weights_path();
-        match crate::xfeat::XFeat::load(&path, &crate::gpu::cpu()) {
-            Ok((x, _)) => Some(Learned::new(x)),
+        match Learned::load(&path) {
+            Ok(l) => Some(l),
             Err(e) if std::env::var_os("UAVLOC_REQUIRE_MODELS").is_some() => {
                 panic!("{e}; {}", crate::xfeat::WEIGHTS_HINT)
             }
@@ -217,6 +381,30 @@ mod tests {
             "heading {dth:.1}°, centre {dt:.1} px off; {m:?}"
         );
         assert!(m.fit.inliers.len() >= 20, "{} inliers", m.fit.inliers.len());
+    }
+
+    #[test]
+    fn the_matcher_through_bytes_detects_the_same_features() {
+        use crate::par::Jobs;
+        let Some(l) = weights() else { return };
+        let img = tile(&load("0001-mosaic.jpg"), 1, 1);
+        let bytes = crate::par::encode(&l).unwrap();
+        let far: Learned = crate::par::decode(&bytes, "the xfeat context").unwrap();
+        let here = l.features(&img).unwrap();
+        let (there, on) = far.run(&Pixels(Cow::Owned(img.clone()))).unwrap();
+        assert!(here.len() > 100, "{} keypoints", here.len());
+        assert_eq!(here, there);
+        assert_eq!((on.as_str(), l.ran_on()), ("the CPU", vec![on.clone()]));
+    }
+
+    #[test]
+    fn bad_weights_are_named() {
+        let e = Learned::from_bytes(vec![1, 2, 3], "mine.pt", XfeatDevice::Auto).unwrap_err();
+        assert!(e.contains("mine.pt"), "{e}");
+        assert_eq!(
+            "gpu".parse::<XfeatDevice>().unwrap_err(),
+            "\"gpu\" is not auto|webgpu|cpu"
+        );
     }
 
     #[test]
