@@ -229,9 +229,9 @@ async fn a_pool_worker_runs_the_learned_matcher_on_webgpu() {
     }
 }
 
-/// The learned matcher's path in the page: burn's CPU backend in wasm (the localizer reads its
-/// tensors synchronously, which WebGPU in a page cannot), on the same cases; its times beside
-/// WebGPU's (SwiftShader) say which device is faster here.
+/// burn's CPU backend in wasm (the learned matcher's device in the page where `auto` finds a
+/// software adapter, or without a pool), on the same cases; its times beside WebGPU's
+/// (SwiftShader) say which device is faster here.
 #[wasm_bindgen_test]
 async fn cpu_xfeat_in_the_browser_reproduces_the_reference() {
     if without_weights(

@@ -104,8 +104,9 @@ pub(super) fn first_round_jobs(
 /// Aligns candidate tiles of the gallery with the clip's ground by the configured matcher,
 /// keeping the learned features it computed: a tile's are the same for every altitude
 /// hypothesis, a BEV's for every tile. It is also a round's context for [`crate::par::jobs`]:
-/// its ground and tiles travel to the page's pool, its learned matcher does not (its jobs then
-/// stay in this worker).
+/// its ground and tiles travel to the page's pool; with the learned matcher its jobs stay in this
+/// worker, which keeps their features, and only XFeat's go to the pool (the stage of
+/// [`matcher::learned::Learned`]).
 #[derive(Serialize, Deserialize)]
 pub(crate) struct Aligner<'a> {
     ground: Ground<'a>,

@@ -3,7 +3,7 @@
 // the page; draws a search area on the map; then feeds it a video it cannot decode, too many
 // images and an image over the size limit, and checks that it says so and stays usable;
 // then chooses the learned matcher (XFeat's weights from /models/, twice: downloaded, then from
-// browser storage); then runs the demo with the VGGT engine on the vggt-tiny fixture's weights (served under
+// browser storage) and runs the demo with it in the pool (tests/e2e/learned.mjs); then runs the demo with the VGGT engine on the vggt-tiny fixture's weights (served under
 // /scene/vggt-tiny/), loads them again from browser storage, forgets them, and asks for a URL
 // that answers 404; drops two real photos (their EXIF gives the field of view and the drone's
 // GNSS) with a flight log but no video; reads an orthophoto on another server by range requests
@@ -17,6 +17,7 @@ import { dirname, join } from "node:path";
 import { tmpdir } from "node:os";
 import { chromium } from "playwright-core";
 import { cogRun } from "./cog.mjs";
+import { learnedRun } from "./learned.mjs";
 import { serve } from "./serve.mjs";
 
 const [bin, sceneDir, shot] = process.argv.slice(2);
@@ -125,6 +126,7 @@ try {
   if (await page.isDisabled("#demo")) fail("the demo button is disabled after a bad upload");
   await uploadLimits(page);
   await learnedWeights(page);
+  await learnedRun(page, { runEnd, fail });
   await vggtRun(page);
   await photoMetadata(page);
   await cogRun(browser, { bin, synthBin: process.env.UAVLOC_NATIVE_BIN || bin, runEnd, fail });
@@ -140,8 +142,7 @@ try {
 console.log(process.exitCode ? "e2e: FAILED" : "e2e: passed");
 
 // Choosing the learned matcher loads XFeat's weights from uavloc serve's /models/, and after a
-// reload from browser storage. (A run with it takes minutes on the CPU backend in the page: it is
-// not run here.)
+// reload from browser storage.
 async function learnedWeights(page) {
   for (const from of ["download", "browser storage"]) {
     await page.selectOption("#matcher", "learned");
