@@ -247,3 +247,41 @@ async fn cpu_xfeat_in_the_browser_reproduces_the_reference() {
     let over = sparse_parity(&net, &st, &device, "CPU").await;
     assert!(over.is_empty(), "differ from the reference: {over:?}");
 }
+
+/// Issue 18's browser timings: XFeat (top-k 4096) on a 640×480 frame and a 512×512 tile, on
+/// burn's CPU backend in wasm and on WebGPU (the first WebGPU call of a size compiles its
+/// shaders, so each is timed twice). Logged, not asserted: a benchmark, here for the log.
+#[wasm_bindgen_test]
+async fn xfeat_times_in_the_browser() {
+    if without_weights(WEIGHTS, "xfeat_times_in_the_browser", "XFeat") {
+        return;
+    }
+    let opts = DetectOptions::default();
+    for (label, device) in [("CPU", Device::flex()), ("WebGPU", webgpu().await)] {
+        let (net, _) = XFeat::from_bytes(WEIGHTS, "xfeat.pt", &device).expect("weights");
+        for (w, h) in [(640usize, 480usize), (512, 512)] {
+            // A deterministic texture with corners at many scales.
+            let data: Vec<f32> = (0..3 * w * h)
+                .map(|i| {
+                    let (x, y) = ((i % w) as f32, ((i / w) % h) as f32);
+                    0.5 + 0.25 * ((x * 0.11).sin() * (y * 0.07).cos() + (x * y * 1e-3).sin())
+                })
+                .collect();
+            let mut ms = Vec::new();
+            for _ in 0..2 {
+                let img = Tensor::from_data(TensorData::new(data.clone(), [1, 3, h, w]), &device);
+                let t = web_time::Instant::now();
+                let f = net
+                    .detect_and_compute_async(img, &opts)
+                    .await
+                    .expect("detect");
+                ms.push(format!(
+                    "{:.0} ms ({} keypoints)",
+                    t.elapsed().as_secs_f64() * 1e3,
+                    f[0].len()
+                ));
+            }
+            log(&format!("XFeat {w}×{h} on {label}: {}", ms.join(", then ")));
+        }
+    }
+}

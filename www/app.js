@@ -248,7 +248,22 @@ async function sampleCurrentVideo() {
   return setClip(sceneJson, files, location.href, videoFile.name);
 }
 
+// Whether this browser starts module workers: one that cannot (Firefox before 114) never reads
+// the option's `type` and would fail on the worker's first `import`.
+const MODULE_WORKERS = (() => {
+  let read = false;
+  try {
+    new Worker(new URL("./pool-worker.js", import.meta.url), { get type() { read = true; return "module"; } }).terminate();
+  } catch {
+    // A browser that reads `type` and still throws: the worker's own start will say why.
+  }
+  return read;
+})();
+const NO_MODULE_WORKERS = "this browser cannot start module Web Workers, which uavloc's pipeline and its pool run in " +
+  "(Chrome 80, Firefox 114, Safari 15 and later can): the page can show a scene but not localize it";
+
 function newWorker() {
+  if (!MODULE_WORKERS) throw new Error(NO_MODULE_WORKERS);
   worker = new Worker(new URL("./worker.js", import.meta.url), { type: "module" });
   worker.onmessage = (e) => onWorker(e.data);
   worker.onerror = (e) => {
@@ -491,7 +506,11 @@ function guard(f) {
 
 async function main() {
   await init();
-  newWorker();
+  if (MODULE_WORKERS) newWorker();
+  else {
+    message(NO_MODULE_WORKERS);
+    $("timings-note").textContent = "no worker: the browser cannot start module workers";
+  }
   $("attribution").textContent = `Satellite: ${$("xyz-attr").value}`;
   $("xyz-attr").addEventListener("input", () => { $("attribution").textContent = `Satellite: ${$("xyz-attr").value}`; });
   // Start on the demo scene's area when it is served (its tiles exist only there).
@@ -503,7 +522,7 @@ async function main() {
   } else {
     initMap("map", $("xyz-url").value, 19, null, 0, 0, 2);
   }
-  $("demo").addEventListener("click", guard(async () => { if (await loadDemo()) run(); }));
+  $("demo").addEventListener("click", guard(async () => { if (await loadDemo()) await run(); }));
   $("run").addEventListener("click", guard(run));
   $("cancel").addEventListener("click", () => {
     stopWorker();
@@ -548,11 +567,11 @@ async function main() {
   }));
   $("ortho-clear").addEventListener("click", clearOrtho);
   // Choosing the learned matcher loads XFeat's weights at once (a run would otherwise wait).
-  $("matcher").addEventListener("change", () => {
+  $("matcher").addEventListener("change", guard(() => {
     if ($("matcher").value === "correlation") return;
     if (!worker) newWorker();
     worker.postMessage({ kind: "weights", model: "xfeat" });
-  });
+  }));
   setupVggt({
     post: (m) => {
       if (!worker) newWorker();

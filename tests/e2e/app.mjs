@@ -7,7 +7,8 @@
 // /scene/vggt-tiny/), loads them again from browser storage, forgets them, and asks for a URL
 // that answers 404; drops two real photos (their EXIF gives the field of view and the drone's
 // GNSS) with a flight log but no video; reads an orthophoto on another server by range requests
-// (tests/e2e/cog.mjs); last, in a browser without WebGPU, runs it on the CPU fallback. Between the first demo run and the rest, the demo runs again with 1, 2 and one worker
+// (tests/e2e/cog.mjs); in a browser without WebGPU, runs it on the CPU fallback; last, in one
+// without module workers, checks that it says so. Between the first demo run and the rest, the demo runs again with 1, 2 and one worker
 // per core (www/pool.js): the results must be the same bytes, and the stages' times are logged
 // against UAVLOC_NATIVE_BIN's (a release build) native run of the same scene when it is given.
 // Usage: node tests/e2e/app.mjs UAVLOC_BIN SCENE_DIR SCREENSHOT.png
@@ -133,6 +134,7 @@ try {
   const real = consoleErrors.filter((e) => !e.includes("favicon"));
   if (real.length) console.log(`e2e: console errors: ${real.join(" | ")}`);
   await cpuFallback();
+  await noModuleWorkers(browser);
 } catch (e) {
   fail(String(e.stack || e));
 } finally {
@@ -331,6 +333,37 @@ async function vggtDemo(page, label) {
 }
 
 // A browser without WebGPU: the VGGT engine falls back to the CPU, says so, and runs.
+// A browser that cannot start module workers (it ignores the `type` option, as Firefox before
+// 114 did): the page says so when it opens and when the demo is asked for, and stays up.
+async function noModuleWorkers(browser) {
+  const page = await browser.newPage();
+  try {
+    await page.addInitScript(() => {
+      const W = self.Worker;
+      self.Worker = class extends W {
+        constructor(url, opts) {
+          super(url, opts?.name ? { name: opts.name } : undefined);
+        }
+      };
+    });
+    await page.goto(url);
+    await page.waitForFunction(() => document.getElementById("device").textContent.includes("uavloc"));
+    const errors = () => page.$$eval("#messages .error", (l) => l.map((m) => m.textContent).join(" | "));
+    const opened = await errors();
+    await page.click("#demo");
+    await page.waitForFunction(() => document.getElementById("messages").textContent.includes("cannot start module Web Workers"), null, { timeout: 60000 }).catch(() => {});
+    const asked = await errors();
+    const device = await page.textContent("#device");
+    console.log(`e2e: without module workers: "${device}"; on opening: ${opened}; on the demo: ${asked}`);
+    for (const said of [opened, asked]) {
+      if (!said.includes("cannot start module Web Workers")) fail(`expected the page to say it cannot start module workers, found "${said}"`);
+    }
+    if (device.includes("failed")) fail(`the page did not start: ${device}`);
+  } finally {
+    await page.close();
+  }
+}
+
 async function cpuFallback() {
   const b = await launch(false);
   try {
