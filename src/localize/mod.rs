@@ -34,6 +34,8 @@ use geometry::*;
 use image::RgbImage;
 use matcher::{Alignment, RIVAL_SHARE, Raster};
 use nalgebra::Vector3;
+#[cfg(target_arch = "wasm32")]
+pub(crate) use retrieval::Queries;
 use retrieval::*;
 use round::*;
 pub use validate::Validation;

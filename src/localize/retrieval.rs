@@ -2,6 +2,25 @@
 //! altitude hypothesis (GeM descriptors, [`matcher::descriptor`]), and the scale each implies.
 
 use super::*;
+use serde::{Deserialize, Serialize};
+use std::borrow::Cow;
+
+/// The first BEV's retrieval descriptors at a tile's side in BEV pixels (one per altitude
+/// hypothesis), for [`crate::par::jobs`]: a job is that side.
+#[derive(Serialize, Deserialize)]
+pub(crate) struct Queries<'a> {
+    raster: Cow<'a, Raster>,
+    centre: [f64; 2],
+}
+
+impl crate::par::Jobs for Queries<'_> {
+    const STAGE: &'static str = "queries";
+    type Job = f64;
+    type Out = Vec<Vec<f32>>;
+    fn run(&self, &side: &f64) -> Vec<Vec<f32>> {
+        matcher::query_descriptors(&self.raster, self.centre, side)
+    }
+}
 
 /// Retrieval under each altitude hypothesis (metres per local unit = altitude / height).
 pub(super) struct Retrieved {
@@ -27,13 +46,16 @@ pub(super) fn retrieve(
     let raster = raster_of(first);
     let centre = [f64::from(side) / 2.0; 2];
     let tile_m = tiles[0].geo.meters_per_pixel * f64::from(tiles[0].geo.width);
-    let queries: Vec<(f64, Vec<Vec<f32>>)> = crate::par::map(o.altitudes_m.len(), |k| {
-        let m = o.altitudes_m[k] / h;
-        (
-            m,
-            matcher::query_descriptors(&raster, centre, tile_m / (cell * m)),
-        )
-    });
+    let ms: Vec<f64> = o.altitudes_m.iter().map(|a| a / h).collect();
+    let sides: Vec<f64> = ms.iter().map(|m| tile_m / (cell * m)).collect();
+    let work = Queries {
+        raster: Cow::Borrowed(&raster),
+        centre,
+    };
+    let queries: Vec<(f64, Vec<Vec<f32>>)> = ms
+        .into_iter()
+        .zip(crate::par::jobs(&work, &sides))
+        .collect();
     // Per tile and altitude hypothesis: the similarity and the scale it implies.
     let per_altitude: Vec<Vec<(f32, f64)>> = crate::par::map(descriptors.len(), |i| {
         queries

@@ -55,7 +55,7 @@ fn stage(name: &str) -> Result<(Decode, Run), String> {
     use crate::{
         gallery::Describe,
         localize::matcher::learned::Learned,
-        localize::{Aligner, Duels, Renders},
+        localize::{Aligner, Duels, Queries, Renders},
         reconstruct::classical::{FrameFeatures, PairChecks, PairMatches},
         reconstruct::dense::DepthMaps,
     };
@@ -72,6 +72,7 @@ fn stage(name: &str) -> Result<(Decode, Run), String> {
         n if n == PairMatches::STAGE => Ok(of::<PairMatches<'static>>()),
         n if n == PairChecks::STAGE => Ok(of::<PairChecks<'static>>()),
         n if n == Learned::STAGE => Ok(of::<Learned>()),
+        n if n == Queries::STAGE => Ok(of::<Queries<'static>>()),
         _ => Err(format!("the pool runs no stage called {name:?}")),
     }
 }

@@ -14,10 +14,11 @@ pub use descriptor::{FeatureMap, features, pool, query_descriptors, similarity, 
 
 use image::RgbImage;
 
-#[derive(Clone)]
 /// A rasterised bird's-eye view: colours plus a validity mask.
+#[derive(Clone, serde::Serialize, serde::Deserialize)]
 pub struct Raster {
     /// Colours; pixels whose mask is false carry no information.
+    #[serde(with = "crate::par::rgb")]
     pub rgb: RgbImage,
     /// Row-major, `width × height` entries, true = the pixel was observed.
     pub mask: Vec<bool>,
