@@ -14,8 +14,9 @@ use crate::synth::photo::PhotoWorld;
 use crate::synth::{SynthConfig, Trajectory};
 use std::path::Path;
 
-/// A site: its photos (in `tests/data`), the satellite's blur and gamma, the flight and tiles.
-struct Site {
+/// A case of the suite (not `synth::photo::Site`, the world read from its photos): the site's
+/// photos (in `tests/data`), the satellite's blur and gamma, the flight and tiles.
+struct Case {
     ground: &'static str,
     satellite: Option<&'static str>,
     terrain: Option<&'static str>,
@@ -35,8 +36,8 @@ const fn spacenet(
     satellite: Option<&'static str>,
     blur_cells: f32,
     gamma: f64,
-) -> Site {
-    Site {
+) -> Case {
+    Case {
         ground,
         satellite,
         terrain: None,
@@ -49,7 +50,7 @@ const fn spacenet(
     }
 }
 
-const SITES: [Site; 4] = [
+const CASES: [Case; 4] = [
     spacenet("spacenet/vegas_pan.tif", None, 1.5, 1.3),
     spacenet("spacenet/atlanta_pan.tif", None, 1.0, 0.75),
     spacenet(
@@ -58,7 +59,7 @@ const SITES: [Site; 4] = [
         0.0,
         1.0,
     ),
-    Site {
+    Case {
         ground: "qgis/ortho.tif",
         satellite: None,
         terrain: Some("qgis/dtm.tif"),
@@ -79,7 +80,7 @@ pub fn photo_suite() -> Vec<SynthConfig> {
 /// The scene of `seed` (1–8): site (seed − 1) / 2, an orbit for odd seeds and a flyover for
 /// even ones, one distractor town.
 pub fn config(seed: u64) -> SynthConfig {
-    let site = &SITES[((seed.clamp(1, 8) - 1) / 2) as usize];
+    let site = &CASES[((seed.clamp(1, 8) - 1) / 2) as usize];
     let path = |f: &str| {
         let p = Path::new(env!("CARGO_MANIFEST_DIR"))
             .join("tests/data")
