@@ -2,7 +2,7 @@
 # Every test: formatting and lints, the native suite, the browser suite in headless Chromium on
 # WebGPU (SwiftShader flags in webdriver.json), and the web app end to end (served, driven by
 # playwright-core, screenshot in out/e2e/app.png; the demo with 1, 2 and one worker per core,
-# timed against the native release run).
+# timed against the native release run, and with the learned matcher in the pool).
 source "$(dirname "$0")/setup.sh"
 t_all=$SECONDS
 # The learned features' parity tests fail, rather than skip, without their weights.
