@@ -25,6 +25,7 @@ pub mod raster;
 pub mod reconstruct;
 pub mod result;
 pub mod retrieve;
+pub mod robust;
 pub mod scene;
 #[cfg(not(target_arch = "wasm32"))]
 pub mod serve;

@@ -54,32 +54,8 @@ pub struct Observation {
     pub uv: Vector2<f64>,
 }
 
-/// Robust loss on the reprojection error norm `r` (pixels) with scale `c = loss_px`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum RobustLoss {
-    /// Plain least squares, `ρ = r²`.
-    Squared,
-    /// `ρ = r²` for `r ≤ c`, `2cr − c²` beyond.
-    Huber,
-    /// `ρ = c² ln(1 + r²/c²)`.
-    Cauchy,
-}
-
-impl RobustLoss {
-    /// The loss `ρ(s)` and the IRLS weight `ρ'(s)` of a squared error `s` with scale `c`.
-    fn eval(self, s: f64, c: f64) -> (f64, f64) {
-        let c2 = c * c;
-        match self {
-            RobustLoss::Squared => (s, 1.0),
-            RobustLoss::Huber if s <= c2 => (s, 1.0),
-            RobustLoss::Huber => {
-                let r = s.sqrt();
-                (2.0 * c * r - c2, c / r)
-            }
-            RobustLoss::Cauchy => (c2 * (s / c2).ln_1p(), 1.0 / (1.0 + s / c2)),
-        }
-    }
-}
+use crate::robust::Damping;
+pub use crate::robust::RobustLoss;
 
 /// Solver settings.
 #[derive(Debug, Clone, PartialEq)]
@@ -235,8 +211,7 @@ pub fn bundle_adjust(
     let mut normal = Normal::new(&layout, points.len());
     problem.linearize(&state, &active, &mut normal);
     let mut candidate = state.clone();
-    let mut lambda = INITIAL_LAMBDA;
-    let mut nu = 2.0;
+    let mut damping = Damping::nielsen(INITIAL_LAMBDA);
     let mut iterations = 0;
     let mut converged = false;
     while iterations < opts.max_iterations {
@@ -245,9 +220,9 @@ pub fn bundle_adjust(
             break;
         }
         iterations += 1;
-        let step = problem.solve(&normal, &active, lambda);
+        let step = problem.solve(&normal, &active, damping.lambda);
         let Some(step) = step.filter(|s| s.predicted.is_finite()) else {
-            (lambda, nu) = (lambda * nu, nu * 2.0);
+            damping.refused();
             continue;
         };
         if step.predicted <= 0.0 {
@@ -260,8 +235,7 @@ pub fn bundle_adjust(
         if cost.is_finite() && gain > MIN_GAIN {
             let relative = (normal.cost - cost) / normal.cost;
             std::mem::swap(&mut state, &mut candidate);
-            lambda *= (1.0 - (2.0 * gain - 1.0).powi(3)).max(1.0 / 3.0);
-            nu = 2.0;
+            damping.taken(gain);
             active = Active::new(&state, obs, &layout);
             problem.linearize(&state, &active, &mut normal);
             if relative < opts.function_tolerance {
@@ -269,8 +243,8 @@ pub fn bundle_adjust(
                 break;
             }
         } else {
-            (lambda, nu) = (lambda * nu, nu * 2.0);
-            if lambda > MAX_LAMBDA {
+            damping.refused();
+            if damping.lambda > MAX_LAMBDA {
                 converged = true;
                 break;
             }

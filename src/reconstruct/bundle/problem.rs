@@ -249,7 +249,7 @@ impl Problem<'_> {
                 return f64::INFINITY;
             }
             let r = st.intr.pixel(&xc) - o.uv;
-            cost += 0.5 * self.loss.eval(r.norm_squared(), self.scale).0;
+            cost += self.loss.loss(r.norm_squared(), self.scale);
         }
         cost
     }
@@ -283,8 +283,9 @@ impl Problem<'_> {
         let rx = pose.r * st.points[o.point];
         let xc = rx + pose.t;
         let r = st.intr.pixel(&xc) - o.uv;
-        let (rho, w) = self.loss.eval(r.norm_squared(), self.scale);
-        n.cost += 0.5 * rho;
+        let s = r.norm_squared();
+        let w = self.loss.weight(s, self.scale);
+        n.cost += self.loss.loss(s, self.scale);
         let (a, ji) = jacobians(&st.intr, &xc, &l.intr_slot);
         let jp = a * pose.r;
         let jpw = jp.transpose() * w;

@@ -1,6 +1,7 @@
 //! Absolute pose: P3P, PnP + RANSAC and robust (Huber) pose refinement.
 
 use super::*;
+use crate::robust::{self, RobustLoss};
 
 /// Product of two univariate polynomials (coefficients from degree 0 up).
 fn poly_mul(a: &[f64], b: &[f64]) -> Vec<f64> {
@@ -118,35 +119,26 @@ pub fn pnp_ransac(
     (inliers.iter().filter(|&&b| b).count() >= 4).then_some((pose, inliers))
 }
 
-/// Huber weight and loss of a residual norm `e` with scale `k`.
-fn huber(e: f64, k: f64) -> (f64, f64) {
-    if e <= k {
-        (1.0, 0.5 * e * e)
-    } else {
-        (k / e, k * (e - 0.5 * k))
-    }
-}
-
-/// Robust scale: 1.345 × 1.4826 × median of the residual norms (at least 1e-9).
+/// The Huber loss's scale from the residual norms ([`robust::scale`]); `None` with fewer than 3.
 fn huber_scale(sel: &[(Vector3<f64>, Vector2<f64>)], pose: &Pose) -> Option<f64> {
-    let mut errs: Vec<f64> = sel
+    let errs: Vec<f64> = sel
         .iter()
         .filter_map(|(p, q)| reprojection_sq(pose, p, q).map(f64::sqrt))
         .collect();
     if errs.len() < 3 {
         return None;
     }
-    let mid = errs.len() / 2;
-    let median = *errs.select_nth_unstable_by(mid, f64::total_cmp).1;
-    Some((1.345 * 1.4826 * median).max(1e-9))
+    robust::scale(errs, robust::HUBER_K)
 }
 
 /// Huber cost of the selected correspondences; points behind the camera cost as an error of 1.
 fn huber_cost(sel: &[(Vector3<f64>, Vector2<f64>)], pose: &Pose, k: f64) -> f64 {
     sel.iter()
-        .map(|(w, q)| huber(reprojection_sq(pose, w, q).map_or(1.0, f64::sqrt), k).1)
+        .map(|(w, q)| HUBER.loss(reprojection_sq(pose, w, q).unwrap_or(1.0), k))
         .sum()
 }
+
+const HUBER: RobustLoss = RobustLoss::Huber;
 
 /// IRLS normal equations `(Σ w JᵀJ, Σ w Jᵀr)` for the update `r ← exp(dw)·r, t ← t + dt`.
 fn pose_normal_equations(
@@ -168,7 +160,7 @@ fn pose_normal_equations(
         let mut j = Matrix2x6::zeros();
         j.fixed_view_mut::<2, 3>(0, 0).copy_from(&(jp * -skew(&y)));
         j.fixed_view_mut::<2, 3>(0, 3).copy_from(&jp);
-        let wgt = huber(r.norm(), k).0;
+        let wgt = HUBER.weight(r.norm_squared(), k);
         h += j.transpose() * j * wgt;
         g += j.transpose() * r * wgt;
     }
@@ -193,31 +185,20 @@ pub fn refine_pose(
         .map(|((p, q), _)| (*p, *q))
         .collect();
     let mut current = *pose;
-    let mut lambda = 1e-3;
+    let mut damping = robust::Damping::marquardt(1e-3);
     for _ in 0..50 {
         let Some(k) = huber_scale(&sel, &current) else {
             break;
         };
         let c = huber_cost(&sel, &current, k);
         let (h, g) = pose_normal_equations(&sel, &current, k);
-        let mut accepted = None;
-        for _ in 0..10 {
-            let damped = h + Matrix6::from_diagonal(&h.diagonal()) * lambda;
-            let Some(delta) = damped.cholesky().map(|ch| -ch.solve(&g)) else {
-                lambda *= 10.0;
-                continue;
-            };
+        let taken = robust::damped_step(&h, &g, &mut damping, |delta| {
             let dw = Vector3::new(delta[0], delta[1], delta[2]);
             let dt = Vector3::new(delta[3], delta[4], delta[5]);
             let cand = current.retract(&dw, &dt);
-            if huber_cost(&sel, &cand, k) < c {
-                accepted = Some((cand, delta.norm()));
-                lambda = (lambda * 0.1).max(1e-12);
-                break;
-            }
-            lambda *= 10.0;
-        }
-        let Some((cand, step)) = accepted else {
+            (huber_cost(&sel, &cand, k) < c).then_some(cand)
+        });
+        let Some((cand, step)) = taken else {
             break;
         };
         current = cand;

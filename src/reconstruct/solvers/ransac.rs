@@ -1,6 +1,7 @@
 //! Adaptive RANSAC and the two-view estimators built on it (essential, homography).
 
 use super::*;
+use crate::robust::{self, RobustLoss};
 
 pub(super) fn valid_options(opts: &RansacOptions) -> bool {
     opts.threshold.is_finite()
@@ -164,17 +165,17 @@ fn tangent_basis(t: &Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
     (b1, t.cross(&b1))
 }
 
-/// Robust Cauchy scale `2.385 × 1.4826 × median |r|` (at least 1e-9), squared.
+/// The Cauchy loss's scale from the residuals ([`robust::scale`]), squared.
 fn cauchy_scale_sq(res: &[f64]) -> f64 {
-    let mut a: Vec<f64> = res.iter().map(|r| r.abs()).collect();
-    let mid = a.len() / 2;
-    let median = *a.select_nth_unstable_by(mid, f64::total_cmp).1;
-    (2.385 * 1.4826 * median).max(1e-9).powi(2)
+    let c = robust::scale(res.iter().map(|r| r.abs()).collect(), robust::CAUCHY_K).unwrap_or(1e-9);
+    c * c
 }
 
-/// Cauchy loss `ln(1 + r²/c²)` summed over residuals.
+/// The Cauchy loss of the residuals in units of the scale (`r²/c²`, at `c = 1`), summed.
 fn cauchy_cost(res: &[f64], c2: f64) -> f64 {
-    res.iter().map(|r| (r * r / c2).ln_1p()).sum()
+    res.iter()
+        .map(|r| RobustLoss::Cauchy.loss(r * r / c2, 1.0))
+        .sum()
 }
 
 /// Levenberg–Marquardt / IRLS on the Sampson residuals of `E = [t]×R` over (R, unit t) using the
@@ -216,7 +217,7 @@ fn refine_relative_pose(
     };
     let mut current = *pose;
     let mut res = residuals(&current);
-    let mut lambda = 1e-3;
+    let mut damping = robust::Damping::marquardt(1e-3);
     for _ in 0..30 {
         let c2 = cauchy_scale_sq(&res);
         let c = cauchy_cost(&res, c2);
@@ -238,27 +239,16 @@ fn refine_relative_pose(
         let mut g = Vector5::zeros();
         for (i, r) in res.iter().enumerate() {
             let j = Vector5::from_fn(|k, _| cols[k][i]);
-            let w = 1.0 / (1.0 + r * r / c2);
+            let w = RobustLoss::Cauchy.weight(r * r / c2, 1.0);
             h += j * j.transpose() * w;
             g += j * (r * w);
         }
-        let mut accepted = None;
-        for _ in 0..10 {
-            let damped = h + Matrix5::from_diagonal(&h.diagonal()) * lambda;
-            let Some(delta) = damped.cholesky().map(|ch| -ch.solve(&g)) else {
-                lambda *= 10.0;
-                continue;
-            };
-            let cand = update(&current, &delta);
+        let taken = robust::damped_step(&h, &g, &mut damping, |delta| {
+            let cand = update(&current, delta);
             let r = residuals(&cand);
-            if cauchy_cost(&r, c2) < c {
-                accepted = Some((cand, r, delta.norm()));
-                lambda = (lambda * 0.1).max(1e-12);
-                break;
-            }
-            lambda *= 10.0;
-        }
-        let Some((cand, r, step)) = accepted else {
+            (cauchy_cost(&r, c2) < c).then_some((cand, r))
+        });
+        let Some(((cand, r), step)) = taken else {
             break;
         };
         (current, res) = (cand, r);

@@ -1,6 +1,9 @@
-//! Gauss–Newton refinement of the similarity plus gain/offset, and the NCC that scores it.
+//! Gauss–Newton refinement of the similarity plus gain/offset (lightly damped, λ = 1e-6, by
+//! [`robust::solve_damped`]), and the NCC that scores it.
 
 use super::*;
+use crate::robust::{self, RobustLoss};
+use nalgebra::{Matrix6, Vector6};
 
 /// Gauss–Newton on `gain·B(P·(x_t − c) + q) + offset − T(x_t)` over valid tile pixels, with
 /// P = [[a, −b], [b, a]] the inverse similarity; returns the refined similarity.
@@ -66,7 +69,7 @@ pub(super) fn refine(level: &Level, sim: Sim, iterations: usize) -> Option<Sim> 
                 let (b, gx, gy) = (b as f64, p[4] * gx as f64, p[4] * gy as f64);
                 let r = p[4] * b + p[5] - tile.edge.at(x, y) as f64;
                 let j = [gx * ux + gy * uy, -gx * uy + gy * ux, gx, gy, b, 1.0];
-                let wgt = huber(r, 0.3);
+                let wgt = RobustLoss::Huber.weight(r * r, 0.3);
                 for ((row, g), ja) in h.iter_mut().zip(gvec.iter_mut()).zip(j) {
                     *g += wgt * ja * r;
                     for (v, jk) in row.iter_mut().zip(j) {
@@ -79,12 +82,10 @@ pub(super) fn refine(level: &Level, sim: Sim, iterations: usize) -> Option<Sim> 
         if used < 32 {
             return None;
         }
-        for (a, row) in h.iter_mut().enumerate() {
-            row[a] *= 1.0 + 1e-6;
-        }
-        let delta = solve6(h, gvec)?;
+        let h = Matrix6::from_fn(|r, c| h[r][c]);
+        let delta = robust::solve_damped(&h, &Vector6::from(gvec), 1e-6)?;
         for a in 0..6 {
-            p[a] -= delta[a];
+            p[a] += delta[a];
         }
         if delta[2].abs() + delta[3].abs() < 0.01 && delta[0].abs() + delta[1].abs() < 1e-5 {
             break;
@@ -107,37 +108,6 @@ pub(super) fn refine(level: &Level, sim: Sim, iterations: usize) -> Option<Sim> 
         scale,
         t: [(c[0] - pq[0]) * f, (c[1] - pq[1]) * f],
     })
-}
-
-/// Huber weight for residual r with threshold k.
-fn huber(r: f64, k: f64) -> f64 {
-    if r.abs() <= k { 1.0 } else { k / r.abs() }
-}
-
-/// Solves a 6×6 linear system by Gaussian elimination with partial pivoting.
-fn solve6(mut a: [[f64; 6]; 6], mut b: [f64; 6]) -> Option<[f64; 6]> {
-    for col in 0..6 {
-        let piv = (col..6).max_by(|&i, &j| a[i][col].abs().total_cmp(&a[j][col].abs()))?;
-        if a[piv][col].abs() < 1e-12 {
-            return None;
-        }
-        a.swap(col, piv);
-        b.swap(col, piv);
-        for r in col + 1..6 {
-            let f = a[r][col] / a[col][col];
-            let pivot_row = a[col];
-            for (v, pv) in a[r].iter_mut().zip(pivot_row).skip(col) {
-                *v -= f * pv;
-            }
-            b[r] -= f * b[col];
-        }
-    }
-    let mut x = [0.0; 6];
-    for r in (0..6).rev() {
-        let s: f64 = (r + 1..6).map(|k| a[r][k] * x[k]).sum();
-        x[r] = (b[r] - s) / a[r][r];
-    }
-    x.iter().all(|v| v.is_finite()).then_some(x)
 }
 
 /// NCC between the tile edges and the warped BEV edges over their common valid pixels.
