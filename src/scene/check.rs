@@ -1,6 +1,6 @@
 //! Structural checks of a scene: everything that needs no file access.
 
-use super::{Gallery, SCENE_FORMAT, Scene, geotiff, xyz};
+use super::{Gallery, GroundTruth, SCENE_FORMAT, Scene, geotiff, xyz};
 use crate::format::{FormatErrors, Problems};
 use std::collections::HashSet;
 
@@ -64,7 +64,20 @@ pub(super) fn structure(s: &Scene, file: &str) -> Result<(), FormatErrors> {
             );
         }
     }
-    let ids: Vec<String> = match &s.gallery {
+    let ids = gallery(&mut p, &s.gallery);
+    if let Some(gt) = &s.ground_truth {
+        ground_truth(&mut p, gt, s.frames.len(), &ids);
+    }
+    if let Some(g) = &s.gnss {
+        gnss(&mut p, g, s.frames.len());
+    }
+    p.finish()
+}
+
+/// The gallery's own fields; its tile ids where the scene alone gives them (`tiles`, `xyz`,
+/// `wms`; a GeoTIFF's need the file).
+fn gallery(p: &mut Problems, g: &Gallery) -> Vec<String> {
+    match g {
         Gallery::Tiles { tiles } => {
             p.check(!tiles.is_empty(), "gallery.tiles", || "is empty".into());
             let mut seen = HashSet::new();
@@ -74,7 +87,7 @@ pub(super) fn structure(s: &Scene, file: &str) -> Result<(), FormatErrors> {
                 p.check(seen.insert(t.id.as_str()), f("id"), || {
                     format!("{:?} is used by an earlier tile", t.id)
                 });
-                check_path(&mut p, &t.image, &f("image"));
+                check_path(p, &t.image, &f("image"));
                 p.number(t.center.lat, -90.0..=90.0, f("center.lat"));
                 p.number(t.center.lon, -180.0..=180.0, f("center.lon"));
                 let m = t.meters_per_pixel;
@@ -109,43 +122,33 @@ pub(super) fn structure(s: &Scene, file: &str) -> Result<(), FormatErrors> {
             }
             Vec::new()
         }
-    };
-    if let Some(gt) = &s.ground_truth {
-        let ok = ids.is_empty() || ids.contains(&gt.tile_id);
-        p.check(ok, "ground_truth.tile_id", || {
-            format!("{:?} is not a gallery tile", gt.tile_id)
+    }
+}
+
+/// The ground truth against the gallery's tile `ids` (empty: unknown) and the clip's `frames`.
+fn ground_truth(p: &mut Problems, gt: &GroundTruth, frames: usize, ids: &[String]) {
+    let ok = ids.is_empty() || ids.contains(&gt.tile_id);
+    p.check(ok, "ground_truth.tile_id", || {
+        format!("{:?} is not a gallery tile", gt.tile_id)
+    });
+    if frames > 0 {
+        p.check(gt.frames.len() == frames, "ground_truth.frames", || {
+            format!("has {} entries for {} frames", gt.frames.len(), frames)
         });
-        if !s.frames.is_empty() {
-            p.check(
-                gt.frames.len() == s.frames.len(),
-                "ground_truth.frames",
-                || {
-                    format!(
-                        "has {} entries for {} frames",
-                        gt.frames.len(),
-                        s.frames.len()
-                    )
-                },
-            );
-        }
-        for (i, f) in gt.frames.iter().enumerate() {
-            let k = |n: &str| format!("ground_truth.frames[{i}].{n}");
-            p.number(f.lat, -90.0..=90.0, k("lat"));
-            p.number(f.lon, -180.0..=180.0, k("lon"));
-            p.number(f.alt_m, -1e4..=1e5, k("alt_m"));
-            p.check(
-                f.heading_deg.is_finite() && (0.0..360.0).contains(&f.heading_deg),
-                k("heading_deg"),
-                || format!("{} is not in [0, 360)", f.heading_deg),
-            );
-            p.number(f.pitch_deg, -90.0..=90.0, k("pitch_deg"));
-            p.number(f.roll_deg, -180.0..=180.0, k("roll_deg"));
-        }
     }
-    if let Some(g) = &s.gnss {
-        gnss(&mut p, g, s.frames.len());
+    for (i, f) in gt.frames.iter().enumerate() {
+        let k = |n: &str| format!("ground_truth.frames[{i}].{n}");
+        p.number(f.lat, -90.0..=90.0, k("lat"));
+        p.number(f.lon, -180.0..=180.0, k("lon"));
+        p.number(f.alt_m, -1e4..=1e5, k("alt_m"));
+        p.check(
+            f.heading_deg.is_finite() && (0.0..360.0).contains(&f.heading_deg),
+            k("heading_deg"),
+            || format!("{} is not in [0, 360)", f.heading_deg),
+        );
+        p.number(f.pitch_deg, -90.0..=90.0, k("pitch_deg"));
+        p.number(f.roll_deg, -180.0..=180.0, k("roll_deg"));
     }
-    p.finish()
 }
 
 fn gnss(p: &mut Problems, g: &super::Gnss, frames: usize) {

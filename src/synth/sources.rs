@@ -1,15 +1,16 @@
 //! The world's imagery as the gallery sources a user brings: an XYZ pyramid of Web Mercator
 //! tiles and one UTM orthophoto GeoTIFF.
 
-use super::{Files, SynthConfig, SynthError, World, ortho_px, save_jpeg};
+use super::{Files, SynthConfig, SynthError, World, nearest, ortho_px, save_jpeg, write};
 use crate::geo::{self, LatLon};
-use crate::scene::{GeotiffSource, XyzSource};
+use crate::scene::{Gallery, GeotiffSource, GroundTruth, Scene, XyzSource};
+use crate::timings::Laps;
 use image::RgbImage;
 
 /// The world as one orthophoto on the UTM grid of its zone (turned from the world's north by
 /// the meridians' convergence, as a real one is) at the gallery's resolution, as GeoTIFF
 /// bytes with the source that cuts it.
-pub(super) fn write_geotiff(
+fn write_geotiff(
     ortho: &RgbImage,
     w: &World,
     cfg: &SynthConfig,
@@ -75,7 +76,7 @@ pub(super) fn write_geotiff(
 
 /// The same imagery as Web Mercator tiles `xyz/{z}/{x}/{y}.jpg` at the three zooms up to the
 /// one closest to the gallery's resolution; returns the source describing the finest zoom.
-pub(super) fn write_xyz(
+fn write_xyz(
     ortho: &RgbImage,
     w: &World,
     cfg: &SynthConfig,
@@ -136,4 +137,64 @@ pub(super) fn write_xyz(
         crop_px: cfg.tile_px,
         stride_px: cfg.tile_px / 2,
     })
+}
+
+/// The scene over the world's other galleries (an XYZ pyramid, a GeoTIFF, as `cfg` asks), each
+/// as scene-xyz.json or scene-geotiff.json with its true tile the candidate nearest the clip's
+/// look point.
+pub(super) fn variant_scenes(
+    scene: &Scene,
+    ortho: &RgbImage,
+    world: &World,
+    cfg: &SynthConfig,
+    look: [f64; 2],
+    out: &mut Files,
+    laps: &mut Laps,
+) -> Result<(), SynthError> {
+    let origin = LatLon::new(cfg.lat, cfg.lon);
+    // Variants of the scene over other galleries of the same world, each's true tile the
+    // candidate nearest the clip's look point.
+    let variant = |suffix: &str, gallery: Gallery, cands: &[crate::scene::Footprint]| {
+        let near: Vec<(String, LatLon)> = cands.iter().map(|c| (c.id.clone(), c.center)).collect();
+        let truth = scene.ground_truth.as_ref().map(|g| GroundTruth {
+            tile_id: nearest(&near, origin, look),
+            frames: g.frames.clone(),
+        });
+        Scene {
+            name: format!("{}-{suffix}", scene.name),
+            gallery,
+            ground_truth: truth,
+            ..scene.clone()
+        }
+    };
+    if cfg.xyz {
+        let src = write_xyz(ortho, world, cfg, origin, out)?;
+        let cands = crate::scene::xyz::candidates(&src).map_err(|e| SynthError::Config {
+            field: "xyz",
+            problem: e.to_string(),
+        })?;
+        let xyz_scene = variant("xyz", Gallery::Xyz(src), &cands);
+        write(out, "scene-xyz.json", xyz_scene.to_json().into_bytes());
+        laps.lap("XYZ pyramid");
+    }
+    if cfg.geotiff {
+        let (src, bytes) = write_geotiff(ortho, world, cfg, origin)?;
+        // The candidates as a user's run cuts them, from the file read back.
+        let cands = crate::scene::geotiff::read(&bytes, &src.url)
+            .map_err(|e| e.to_string())
+            .and_then(|o| crate::scene::geotiff::candidates(&src, &o).map_err(|e| e.to_string()))
+            .map_err(|problem| SynthError::Config {
+                field: "geotiff",
+                problem,
+            })?;
+        write(out, &src.url, bytes);
+        let geotiff_scene = variant("geotiff", Gallery::Geotiff(src), &cands);
+        write(
+            out,
+            "scene-geotiff.json",
+            geotiff_scene.to_json().into_bytes(),
+        );
+        laps.lap("GeoTIFF orthophoto");
+    }
+    Ok(())
 }
