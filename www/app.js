@@ -1,7 +1,7 @@
 // The app page: loads a clip (demo, video, images, scene folder or zip), runs the pipeline in a
 // Web Worker (www/worker.js) and shows the results on the Leaflet map drawn by the wasm module.
 // User-provided text only reaches the page through textContent.
-import init, { version, parseScene, initMap, mapBounds, showResults, unzipScene, drawArea, showArea } from "../pkg/uavloc.js";
+import init, { version, pageMessage, parseScene, initMap, mapBounds, showResults, unzipScene, drawArea, showArea } from "../pkg/uavloc.js";
 import { sampleVideo, imageScene, LIMITS } from "./clip.js";
 import { vggt, setupVggt, onWeights, stopped } from "./vggt.js";
 import { showTimings } from "./timings.js";
@@ -265,7 +265,15 @@ const NO_MODULE_WORKERS = "this browser cannot start module Web Workers, which u
 function newWorker() {
   if (!MODULE_WORKERS) throw new Error(NO_MODULE_WORKERS);
   worker = new Worker(new URL("./worker.js", import.meta.url), { type: "module" });
-  worker.onmessage = (e) => onWorker(e.data);
+  worker.onmessage = (e) => {
+    let m;
+    try {
+      m = pageMessage(e.data);
+    } catch (err) {
+      m = { kind: "error", text: String(err.message || err) };
+    }
+    onWorker(m);
+  };
   worker.onerror = (e) => {
     message(`the worker failed: ${e.message || e}`);
     stopWorker();

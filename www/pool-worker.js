@@ -1,6 +1,6 @@
 // A worker of the page's pool (www/pool.js): its own instance of the wasm module, which keeps the
 // context a stage sent last and runs that stage's jobs on it, answering through its mailbox.
-import init, { poolContext, poolJob } from "../pkg/uavloc.js";
+import init, { poolContext, poolJob, poolMessage } from "../pkg/uavloc.js";
 import { answer, failure } from "./pool.js";
 
 onmessage = async (e) => {
@@ -16,8 +16,8 @@ onmessage = async (e) => {
   const buf = new Uint8Array(data);
   let contextError = null;
   port.onmessage = async (m) => {
-    const { kind, stage, bytes } = m.data;
     try {
+      const { kind, stage, bytes } = poolMessage(m.data);
       if (kind === "context") {
         contextError = null;
         try {

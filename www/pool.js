@@ -9,9 +9,13 @@
 //     READY, chunk length, total length; the pipeline empties it) or FAILED with a message; the
 //     page marks a worker that dies DEAD. Every change bumps ctrl[0] and wakes the pipeline. The
 //     fourth word is the worker's wasm memory in MiB, for the timings panel.
+// Messages are checked by the side that receives them (src/web/messages.rs), but for `start`,
+// which carries the module a pool worker's wasm instance is made from.
 // The answers come back in job order whichever worker ran them, so the result is the
 // single-worker one. A pool that failed is not used again in the run (its jobs run in the
 // pipeline's worker, with a warning), and the page replaces it.
+
+import { pageMessage } from "../pkg/uavloc.js";
 
 export const EMPTY = 0, READY = 1, FAILED = 2, DEAD = 3;
 const CHUNK = 4 << 20;
@@ -48,7 +52,15 @@ export async function startPool(size) {
   const started = Array.from({ length: size }, (_, w) => new Promise((resolve, reject) => {
     const worker = new Worker(new URL("./pool-worker.js", import.meta.url), { type: "module" });
     const channel = new MessageChannel();
-    worker.onmessage = (e) => (e.data.kind === "ready" ? resolve() : reject(new Error(e.data.text)));
+    worker.onmessage = (e) => {
+      try {
+        const m = pageMessage(e.data);
+        if (m.kind === "ready") resolve();
+        else reject(new Error(`pool worker ${w + 1}: ${m.text ?? m.kind}`));
+      } catch (err) {
+        reject(err);
+      }
+    };
     worker.onerror = (e) => {
       const why = e.message || "it stopped";
       writeText(new Uint8Array(data[w]), ctl, w, why);

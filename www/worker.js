@@ -4,7 +4,7 @@
 // what arrived), loads the VGGT
 // weights when that engine is chosen and XFeat's when the learned matcher is (www/weights.js), then runs the wasm pipeline with the tile
 // descriptors kept in IndexedDB (www/descriptors.js), posting progress. The page cancels by terminating the worker.
-import init, { xyzTiles, runScene } from "../pkg/uavloc.js";
+import init, { xyzTiles, runScene, workerMessage } from "../pkg/uavloc.js";
 import * as weightsStore from "./weights.js";
 import * as descriptorStore from "./descriptors.js";
 import { client } from "./pool.js";
@@ -132,8 +132,16 @@ async function withXfeat(options) {
 // wasm pipeline as self.uavlocPool (src/web/pool.rs).
 let pool = null;
 
+// Every message is checked first (src/web/messages.rs): a malformed one is answered with an error.
 onmessage = async (e) => {
-  const m = e.data;
+  let m;
+  try {
+    await ready;
+    m = workerMessage(e.data);
+  } catch (err) {
+    postMessage({ kind: "error", text: String(err.message || err) });
+    return;
+  }
   if (m.kind === "pool") {
     pool = client(m.handles, postMessage);
     return;
@@ -157,7 +165,6 @@ onmessage = async (e) => {
   if (m.kind !== "run") return;
   self.uavlocPool = m.usePool && pool ? pool : undefined;
   try {
-    await ready;
     const t0 = performance.now();
     const options = { ...m.options };
     if (options.engine === "vggt") {

@@ -4,6 +4,7 @@
 
 pub mod area;
 pub mod map;
+pub mod messages;
 pub mod pool;
 pub mod run;
 mod vggt_engine;

@@ -46,15 +46,18 @@ pub fn xyz_tiles(scene_json: &str) -> Result<JsValue, JsValue> {
     to_js(&out)
 }
 
-/// Options the page may set; absent fields keep the method's defaults.
-#[derive(Deserialize, Default)]
+/// Options the page may set; absent fields keep the method's defaults. `engine` and
+/// `vggt_config` are read by [`vggt_engine::choose`] (with the weights the worker adds).
+#[derive(Serialize, Deserialize, Default)]
 #[serde(deny_unknown_fields)]
-struct RunOptions {
+pub struct RunOptions {
     top_k: Option<usize>,
     refine: Option<usize>,
     validation: Option<String>,
     matcher: Option<String>,
     xfeat_device: Option<String>,
+    engine: Option<String>,
+    vggt_config: Option<String>,
 }
 
 impl RunOptions {
@@ -136,7 +139,9 @@ pub async fn run_scene(
     let opts: RunOptions = if options.is_undefined() || options.is_null() {
         RunOptions::default()
     } else {
-        serde_wasm_bindgen::from_value(options).map_err(|e| js_err(format!("options: {e}")))?
+        super::messages::parse(&options)
+            .map(|(o, _)| o)
+            .map_err(|e| js_err(format!("options: {e}")))?
     };
     let opts = opts.localize(xfeat).map_err(js_err)?;
     let mut mem = Memory::default();
