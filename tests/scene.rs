@@ -188,7 +188,7 @@ fn xyz_galleries_are_cut_as_the_spec_says() {
     let c = xyz::candidates(&src).unwrap();
     // 492 px wide: crops at 0, 128 (256 + 128 ≤ 492), not 256: 2 × 2 candidates.
     assert_eq!(c.len(), 4);
-    let (x0, y0, _, _) = xyz::pixel_rect(&src).unwrap();
+    let xyz::PixelRect { x0, y0, .. } = xyz::pixel_rect(&src).unwrap();
     assert_eq!(c[0].id, format!("z18_{x0}_{y0}"));
     assert_eq!(c[1].id, format!("z18_{}_{y0}", x0 + 128));
     let want_mpp = uavloc::geo::mercator_mpp(c[0].center.lat, 18).unwrap();
@@ -211,7 +211,7 @@ fn xyz_galleries_are_cut_as_the_spec_says() {
 fn xyz_missing_tiles_are_reported_and_the_rest_kept() {
     let dir = tempfile::tempdir().unwrap();
     let src = xyz_scene(dir.path(), 256, 128);
-    let (x0, y0, _, _) = xyz::pixel_rect(&src).unwrap();
+    let xyz::PixelRect { x0, y0, .. } = xyz::pixel_rect(&src).unwrap();
     let gone = dir
         .path()
         .join(format!("tiles/18/{}/{}.png", x0 / 256 + 1, y0 / 256));

@@ -28,8 +28,17 @@ fn err(field: &str, problem: String) -> SourceError {
     }
 }
 
-/// The bbox as a global pixel rectangle `[x0, x1) × [y0, y1)` at the source's zoom.
-pub fn pixel_rect(src: &XyzSource) -> Result<(u32, u32, u32, u32), SourceError> {
+/// A global pixel rectangle `[x0, x1) × [y0, y1)` at a zoom.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct PixelRect {
+    pub x0: u32,
+    pub y0: u32,
+    pub x1: u32,
+    pub y1: u32,
+}
+
+/// The bbox as a global pixel rectangle at the source's zoom.
+pub fn pixel_rect(src: &XyzSource) -> Result<PixelRect, SourceError> {
     if src.zoom > MAX_ZOOM {
         return Err(err("zoom", format!("{} is above {MAX_ZOOM}", src.zoom)));
     }
@@ -44,12 +53,12 @@ pub fn pixel_rect(src: &XyzSource) -> Result<(u32, u32, u32, u32), SourceError> 
     let px = |lat, lon| geo::to_global_px(LatLon::new(lat, lon), src.zoom);
     let (xw, yn) = px(b.north, b.west).map_err(|e| err("bbox", e.to_string()))?;
     let (xe, ys) = px(b.south, b.east).map_err(|e| err("bbox", e.to_string()))?;
-    Ok((
-        xw.floor() as u32,
-        yn.floor() as u32,
-        xe.ceil() as u32,
-        ys.ceil() as u32,
-    ))
+    Ok(PixelRect {
+        x0: xw.floor() as u32,
+        y0: yn.floor() as u32,
+        x1: xe.ceil() as u32,
+        y1: ys.ceil() as u32,
+    })
 }
 
 /// Checks a source's candidate side and the stride between candidates (pixels).
@@ -90,7 +99,7 @@ pub fn check_bbox(b: &BBox) -> Result<(), SourceError> {
 pub fn candidates(src: &XyzSource) -> Result<Vec<Footprint>, SourceError> {
     check_template(&src.url)?;
     check_crop(src.crop_px, src.stride_px)?;
-    let (x0, y0, x1, y1) = pixel_rect(src)?;
+    let PixelRect { x0, y0, x1, y1 } = pixel_rect(src)?;
     let (w, h) = (x1 - x0, y1 - y0);
     if w < src.crop_px || h < src.crop_px {
         let problem = format!(
@@ -193,7 +202,7 @@ impl TileFetcher for SceneTiles<'_> {
 
 /// Every tile (z, x, y) that the source's bbox needs, row by row.
 pub fn tiles(src: &XyzSource) -> Result<Vec<(u32, u32, u32)>, SourceError> {
-    let (x0, y0, x1, y1) = pixel_rect(src)?;
+    let PixelRect { x0, y0, x1, y1 } = pixel_rect(src)?;
     let t = TILE_SIZE as u32;
     Ok((y0 / t..=(y1 - 1) / t)
         .flat_map(|ty| (x0 / t..=(x1 - 1) / t).map(move |tx| (src.zoom, tx, ty)))
@@ -212,7 +221,7 @@ pub struct Mosaic {
 
 /// Fetches and pastes every tile covering the source's bbox. Fails only when no tile arrived.
 pub fn mosaic(src: &XyzSource, fetcher: &dyn TileFetcher) -> Result<Mosaic, SourceError> {
-    let (x0, y0, x1, y1) = pixel_rect(src)?;
+    let PixelRect { x0, y0, x1, y1 } = pixel_rect(src)?;
     let t = TILE_SIZE as u32;
     let mut image = RgbImage::new(x1 - x0, y1 - y0);
     let mut failed = Vec::new();

@@ -92,19 +92,41 @@ pub(super) fn suburb_block(seed: u64, bl: &Block, x: f64, y: f64, n1: f64, n2: f
         .unwrap_or_else(|| ground(seed, x, y, n1, n2, false))
 }
 
-/// The house's footprint in its lot: offset along the street, setback, frontage and depth (m).
-fn footprint(seed: u64, lot: &Lot) -> (f64, f64, f64, f64) {
+/// A house's footprint in its lot (m).
+struct HousePlan {
+    /// Along the street from the lot's corner.
+    offset: f64,
+    /// Back from the street.
+    setback: f64,
+    /// Frontage.
+    w: f64,
+    /// Depth.
+    d: f64,
+}
+
+/// The house's footprint in its lot.
+fn footprint(seed: u64, lot: &Lot) -> HousePlan {
     let w = (lot.width - 5.0).min(8.0 + 6.0 * lot.h(seed ^ 0x5d1));
     let d = (lot.length - 9.0).min(7.0 + 5.0 * lot.h(seed ^ 0x5d2));
     let setback = 3.5 + 3.0 * lot.h(seed ^ 0x5d3);
     let offset = (lot.width - w) * (0.3 + 0.4 * lot.h(seed ^ 0x5d4));
-    (offset, setback, w, d)
+    HousePlan {
+        offset,
+        setback,
+        w,
+        d,
+    }
 }
 
 /// A one- or two-storey house with a gable roof along its longer side (tiles in one of five
 /// colours, the two slopes in two tones); its rim is at the eaves, so its walls are drawn as walls.
 fn house(seed: u64, lot: &Lot, n2: f64) -> Option<Cell> {
-    let (offset, setback, w, d) = footprint(seed, lot);
+    let HousePlan {
+        offset,
+        setback,
+        w,
+        d,
+    } = footprint(seed, lot);
     let (pa, pd) = (lot.along - offset, lot.depth - setback);
     if w < 5.0 || d < 4.0 || pa < 0.0 || pd < 0.0 || pa > w || pd > d {
         return None;
@@ -139,7 +161,12 @@ fn house(seed: u64, lot: &Lot, n2: f64) -> Option<Cell> {
 
 /// The garden around a house: driveway, hedges, a pool (three lots in ten) and trees.
 fn garden(seed: u64, lot: &Lot, x: f64, y: f64, n2: f64) -> Option<Cell> {
-    let (offset, setback, w, d) = footprint(seed, lot);
+    let HousePlan {
+        offset,
+        setback,
+        w,
+        d,
+    } = footprint(seed, lot);
     let drive = if lot.h(seed ^ 0x5e1) < 0.5 {
         1.0
     } else {
