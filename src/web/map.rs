@@ -31,7 +31,6 @@ fn bind_tooltip(layer: &JsValue, content: &JsValue) -> Result<(), JsValue> {
 
 /// What the page hands over to draw.
 #[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
 pub struct MapView {
     frames: Vec<FrameView>,
     #[serde(default)]
@@ -45,7 +44,6 @@ pub struct MapView {
 }
 
 #[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
 struct FrameView {
     lat: Option<f64>,
     lon: Option<f64>,
@@ -57,7 +55,6 @@ struct FrameView {
 }
 
 #[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
 struct TruthView {
     lat: f64,
     lon: f64,
@@ -65,7 +62,6 @@ struct TruthView {
 }
 
 #[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
 struct CandidateView {
     id: String,
     rank: usize,
@@ -75,7 +71,6 @@ struct CandidateView {
 }
 
 #[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
 struct OverlayView {
     url: String,
     bounds: BBox,

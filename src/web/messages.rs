@@ -28,7 +28,6 @@ pub enum Model {
 
 /// `pool`: the page's worker pool (`www/pool.js`), for the runs that ask for it.
 #[derive(Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
 pub struct Pool {
     pub handles: PoolHandles,
 }
@@ -36,7 +35,6 @@ pub struct Pool {
 /// The pool's shared memory and ports: `ctrl` the mailboxes' words, one `data` buffer and one
 /// (transferred) `MessagePort` per pool worker.
 #[derive(Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
 pub struct PoolHandles {
     #[serde(with = "serde_wasm_bindgen::preserve")]
     pub ctrl: SharedArrayBuffer,
@@ -49,7 +47,7 @@ pub struct PoolHandles {
 /// `run`: localize a clip. `files` maps each path of scene.json to its bytes, `base` is the URL
 /// relative tiles are fetched from (null: only the files), `weights` VGGT's source.
 #[derive(Serialize, Deserialize)]
-#[serde(deny_unknown_fields, rename_all = "camelCase")]
+#[serde(rename_all = "camelCase")]
 pub struct Run {
     pub scene_json: String,
     #[serde(with = "serde_wasm_bindgen::preserve")]
@@ -64,7 +62,6 @@ pub struct Run {
 /// `weights`: load a model's weights ahead of a run: VGGT's from `source` (`{url}` or `{file}`),
 /// XFeat's from the server's models folder.
 #[derive(Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
 pub struct LoadWeights {
     #[serde(default)]
     pub model: Model,
@@ -75,14 +72,12 @@ pub struct LoadWeights {
 /// A message with no fields: `forget` (drop the held weights), `ready` (wasm initialised),
 /// `pool-broken` (a pool worker died or failed).
 #[derive(Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
 pub struct Empty {}
 
 // Pipeline worker → page (and a pool worker → page as it starts: `ready`, `error`).
 
 /// `progress`: a stage started, `share` of the run done.
 #[derive(Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
 pub struct Progress {
     pub stage: String,
     pub share: f64,
@@ -90,14 +85,12 @@ pub struct Progress {
 
 /// `warning`, `info` and `error` (the run failed): one line for the page.
 #[derive(Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
 pub struct Text {
     pub text: String,
 }
 
 /// `weights-progress`: `loaded` of `total` bytes (0 or null: unknown) from `from`.
 #[derive(Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
 pub struct WeightsProgress {
     pub model: Model,
     pub name: String,
@@ -108,7 +101,6 @@ pub struct WeightsProgress {
 
 /// `weights`: a model's weights loaded, `bytes` long, from the network or browser storage.
 #[derive(Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
 pub struct WeightsLoaded {
     pub model: Model,
     pub name: String,
@@ -118,7 +110,7 @@ pub struct WeightsLoaded {
 
 /// `weights-error`: VGGT's weights failed, `inRun` when a run asked for them.
 #[derive(Serialize, Deserialize)]
-#[serde(deny_unknown_fields, rename_all = "camelCase")]
+#[serde(rename_all = "camelCase")]
 pub struct WeightsError {
     pub text: String,
     #[serde(default)]
@@ -127,7 +119,7 @@ pub struct WeightsError {
 
 /// `done`: the run's view (`runScene`'s answer), its time, each pool worker's memory (MiB).
 #[derive(Serialize, Deserialize)]
-#[serde(deny_unknown_fields, rename_all = "camelCase")]
+#[serde(rename_all = "camelCase")]
 pub struct Done {
     #[serde(with = "serde_wasm_bindgen::preserve")]
     pub page: Object,
@@ -140,7 +132,6 @@ pub struct Done {
 /// `context` (a stage's context) and `job` (one of its jobs): postcard bytes for `poolContext`
 /// and `poolJob`.
 #[derive(Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
 pub struct StageBytes {
     pub stage: String,
     #[serde(with = "serde_wasm_bindgen::preserve")]

@@ -49,7 +49,6 @@ pub fn xyz_tiles(scene_json: &str) -> Result<JsValue, JsValue> {
 /// Options the page may set; absent fields keep the method's defaults. `engine` and
 /// `vggt_config` are read by [`vggt_engine::choose`] (with the weights the worker adds).
 #[derive(Serialize, Deserialize, Default)]
-#[serde(deny_unknown_fields)]
 pub struct RunOptions {
     top_k: Option<usize>,
     refine: Option<usize>,
