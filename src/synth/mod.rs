@@ -366,7 +366,7 @@ pub fn generate_files(cfg: &SynthConfig) -> Result<(Synthesized, Files), SynthEr
     };
     write(out, "scene.json", scene.to_json().into_bytes());
     contact_sheet(&scene, &mut thumbs, out)?;
-    sources::variant_scenes(&scene, &ortho, &world, cfg, look, out, &mut laps)?;
+    sources::variant_scenes(&scene, &ortho, &world, cfg, (origin, look), out, &mut laps)?;
     let truth = truth_json(given, origin, &world, (uav_deg, sat_deg), &cameras);
     write(out, "synth.json", truth.into_bytes());
     let s = Synthesized {
@@ -387,12 +387,11 @@ fn truth_json(
     (uav_deg, sat_deg): ([f64; 2], [f64; 2]),
     cameras: &[Camera],
 ) -> String {
-    let cfg = given;
     let truth_file = serde_json::json!({
         "config": given,
         "origin": origin,
         "world": {"size_m": world.size_m(), "cell_m": world.cell_m, "frame": "east/north/up metres from origin",
-            "town": cfg.town, "grid_angle_deg": world.angle.to_degrees(), "block_pitch_m": [world.pitch_m.0, world.pitch_m.1]},
+            "town": given.town, "grid_angle_deg": world.angle.to_degrees(), "block_pitch_m": [world.pitch_m.0, world.pitch_m.1]},
         "suns": {"uav": {"azimuth_deg": uav_deg[0], "elevation_deg": uav_deg[1]},
             "satellite": {"azimuth_deg": sat_deg[0], "elevation_deg": sat_deg[1]}},
         "cameras": cameras.iter().map(|c| serde_json::json!({

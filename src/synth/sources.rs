@@ -147,13 +147,10 @@ pub(super) fn variant_scenes(
     ortho: &RgbImage,
     world: &World,
     cfg: &SynthConfig,
-    look: [f64; 2],
+    (origin, look): (LatLon, [f64; 2]),
     out: &mut Files,
     laps: &mut Laps,
 ) -> Result<(), SynthError> {
-    let origin = LatLon::new(cfg.lat, cfg.lon);
-    // Variants of the scene over other galleries of the same world, each's true tile the
-    // candidate nearest the clip's look point.
     let variant = |suffix: &str, gallery: Gallery, cands: &[crate::scene::Footprint]| {
         let near: Vec<(String, LatLon)> = cands.iter().map(|c| (c.id.clone(), c.center)).collect();
         let truth = scene.ground_truth.as_ref().map(|g| GroundTruth {

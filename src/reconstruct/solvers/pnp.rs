@@ -134,11 +134,9 @@ fn huber_scale(sel: &[(Vector3<f64>, Vector2<f64>)], pose: &Pose) -> Option<f64>
 /// Huber cost of the selected correspondences; points behind the camera cost as an error of 1.
 fn huber_cost(sel: &[(Vector3<f64>, Vector2<f64>)], pose: &Pose, k: f64) -> f64 {
     sel.iter()
-        .map(|(w, q)| HUBER.loss(reprojection_sq(pose, w, q).unwrap_or(1.0), k))
+        .map(|(w, q)| RobustLoss::Huber.loss(reprojection_sq(pose, w, q).unwrap_or(1.0), k))
         .sum()
 }
-
-const HUBER: RobustLoss = RobustLoss::Huber;
 
 /// IRLS normal equations `(Σ w JᵀJ, Σ w Jᵀr)` for the update `r ← exp(dw)·r, t ← t + dt`.
 fn pose_normal_equations(
@@ -160,7 +158,7 @@ fn pose_normal_equations(
         let mut j = Matrix2x6::zeros();
         j.fixed_view_mut::<2, 3>(0, 0).copy_from(&(jp * -skew(&y)));
         j.fixed_view_mut::<2, 3>(0, 3).copy_from(&jp);
-        let wgt = HUBER.weight(r.norm_squared(), k);
+        let wgt = RobustLoss::Huber.weight(r.norm_squared(), k);
         h += j.transpose() * j * wgt;
         g += j.transpose() * r * wgt;
     }
